@@ -25,9 +25,15 @@ import torch
 import tyro
 
 from cogrnav.perception.config import PerceptionConfig
-from cogrnav.perception.detr import DETR_WEIGHTS, build_detr, save_detr, train_detr
+from cogrnav.perception.detr import (
+    DETR_WEIGHTS,
+    build_detr,
+    init_backbone,
+    save_detr,
+    train_detr,
+)
 from cogrnav.perception.resnet import pretrain_resnet
-from cogrnav.perception.stages import DetectionStage, ResNetStage
+from cogrnav.perception.stages import DetectionStage, ResNetStage, load_resnet
 from cogrnav.perception.toy import make_toy_dataset
 
 
@@ -93,7 +99,13 @@ def main(argv: list[str] | None = None) -> int:
         results["oracle"] = _time_stage(ds, root, "FloorPlan21", meta)
 
         model = build_detr(pcfg.detr, list(meta["categories"]))
-        save_detr(model, root / DETR_WEIGHTS, {"config": {"image_size": pcfg.detr.image_size}})
+        if pcfg.detr.inputs == "resnet18_maps":
+            init_backbone(model, load_resnet(root, dev)[0].state_dict())
+        save_detr(
+            model,
+            root / DETR_WEIGHTS,
+            {"config": {"image_size": pcfg.detr.image_size, "inputs": pcfg.detr.inputs}},
+        )
         pcfg.detector = "detr"
         dd = DetectionStage(pcfg)
         dd.run_scene(root / "FloorPlan21", meta)  # warm-up
@@ -107,8 +119,12 @@ def main(argv: list[str] | None = None) -> int:
             tcfg = PerceptionConfig.preset(cfg.detr_preset).detr
             full_steps = tcfg.steps
             tcfg.steps, tcfg.log_every = cfg.train_steps, 0
+            sd = None
+            if tcfg.inputs == "resnet18_maps":  # trains on the stored maps of the scene
+                rs.run_scene(root / "FloorPlan1", meta)
+                sd = load_resnet(root, dev)[0].state_dict()
             _, prov = train_detr(
-                [root / "FloorPlan1"], list(meta["categories"]), 1, tcfg, dev, 0, None
+                [root / "FloorPlan1"], list(meta["categories"]), 1, tcfg, dev, 0, sd
             )
             dps = prov["seconds"] / cfg.train_steps
             print(

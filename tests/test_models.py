@@ -413,3 +413,30 @@ def test_agent_can_fit_a_batch(variant: str) -> None:
         opt.step()
         losses.append(loss.item())
     assert losses[-1] < 0.2 * losses[0], f"{variant}: loss {losses[0]:.3f} -> {losses[-1]:.3f}"
+
+
+def test_state_norm_keeps_the_lstm_input_at_unit_scale_whatever_the_fusion_scale() -> None:
+    """The fused state may drift to large values (measured: std ~22 in COGR+TVD); the LayerNorm
+    keeps the LSTM's input, and hence its gates, unsaturated. Off, the state passes unchanged."""
+    obs = random_obs(16)
+    for norm in (True, False):
+        agent = make_agent("cogr_tvd", state_norm=norm)
+        with torch.no_grad():
+            agent.fusion.linear.weight.mul_(50.0)  # a fusion whose output has drifted large
+            raw = agent.state(obs)
+            fed = agent.state_norm(raw)
+        assert raw.std() > 10
+        if norm:
+            torch.testing.assert_close(fed.mean(-1), torch.zeros(16), atol=1e-4, rtol=0)
+            torch.testing.assert_close(
+                fed.std(-1, unbiased=False), torch.ones(16), atol=1e-2, rtol=0
+            )
+        else:
+            assert torch.equal(fed, raw)
+
+
+def test_stored_configs_without_state_norm_load_as_built_without_it() -> None:
+    stored = ModelConfig.preset("gal_tvd").to_dict()
+    assert stored["state_norm"] is True
+    del stored["state_norm"]  # a checkpoint written before the field existed
+    assert ModelConfig.from_dict(stored).state_norm is False

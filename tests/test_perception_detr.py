@@ -63,15 +63,20 @@ def tiny_cfg() -> PerceptionConfig:
 def trained(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict, PerceptionConfig]:
     """Toy dataset baked with ResNet-18 + a tiny DETR (trained in prepare, then exported)."""
     root = tmp_path_factory.mktemp("detr") / "data"
-    make_toy_dataset(root, SPLITS, views_per_scene=VIEWS, size=64, seed=5)
+    cfg = tiny_cfg()
+    return root, bake_toy(root, cfg, seed=5), cfg
+
+
+def bake_toy(root: Path, cfg: PerceptionConfig, seed: int) -> dict:
+    """Make the toy dataset at ``root`` and run both perception stages on it; returns its meta."""
+    make_toy_dataset(root, SPLITS, views_per_scene=VIEWS, size=64, seed=seed)
     meta = json.loads((root / "dataset.json").read_text())
     scenes = [s for v in SPLITS.values() for s in v]
-    cfg = tiny_cfg()
     for st in make_stages(cfg):
         meta["stages"][st.name] = st.prepare(root, meta, scenes)
         for s in scenes:
             st.run_scene(root / s, meta)
-    return root, meta, cfg
+    return meta
 
 
 def test_detr_backbone_equals_our_resnet18_after_initialisation() -> None:
@@ -202,3 +207,70 @@ def test_detector_cli_train_eval_export(trained, tmp_path: Path, capsys) -> None
     saved = json.loads((root / DETR_WEIGHTS / "provenance.json").read_text())
     assert saved["config"]["steps"] == 2 and saved["config"]["num_queries"] == 5
     assert "val" in saved["eval"]
+
+
+@pytest.fixture(scope="module")
+def trained_maps(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict, PerceptionConfig]:
+    """Toy dataset baked with ResNet-18 maps + a tiny DETR that reads those stored maps."""
+    root = tmp_path_factory.mktemp("detr_maps") / "data"
+    cfg = tiny_cfg()
+    cfg.bf16 = "off"  # float32 maps, so the pixel path can be compared closely
+    cfg.detr = dataclasses.replace(cfg.detr, inputs="resnet18_maps", image_size=224, steps=6)
+    return root, bake_toy(root, cfg, seed=6), cfg
+
+
+def test_maps_detector_trains_on_stored_maps_and_exports(trained_maps) -> None:
+    root, meta, _ = trained_maps
+    prov = meta["stages"]["detr"]
+    assert prov["inputs"] == "resnet18_maps" and prov["config"]["inputs"] == "resnet18_maps"
+    saved = json.loads((root / DETR_WEIGHTS / "provenance.json").read_text())
+    losses = [r["loss"] for r in saved["loss_curve"]]
+    assert len(losses) == 6 and all(np.isfinite(losses))
+    assert 0.0 <= prov["eval"]["test"]["mAP@0.5"] <= 1.0
+    with h5py.File(root / "FloorPlan22" / DETECTION_FILE) as f:
+        assert f.attrs["detector"] == "detr" and len(f) == VIEWS
+        for key in f:
+            assert f[key]["features"].shape == (len(meta["categories"]), 256)
+
+
+def test_maps_detector_keeps_the_backbone_frozen_and_runs_on_pixels_too(trained_maps) -> None:
+    """The saved model's backbone is the dataset's ResNet-18, so feeding it the image gives the
+    same detections as feeding it the stored maps (up to the maps' float16 storage)."""
+    from cogrnav.perception.data import SceneImages, to_tensor
+    from cogrnav.perception.detr import SceneMaps, forward_detr
+    from cogrnav.perception.stages import load_resnet
+
+    root, _, _ = trained_maps
+    model, prov = load_detr(root / DETR_WEIGHTS, torch.device("cpu"))
+    resnet, _ = load_resnet(root, torch.device("cpu"))
+    ours = resnet.state_dict()
+    theirs = model.model.backbone.state_dict()
+    # One weight checked by name: training did not move the (frozen) backbone.
+    torch.testing.assert_close(
+        theirs["model.embedder.embedder.convolution.weight"], ours["conv1.weight"]
+    )
+    with SceneImages(root / "FloorPlan21") as s, SceneMaps(root / "FloorPlan21") as m:
+        keys = s.keys[:2]
+        maps = torch.from_numpy(m.maps(keys))
+        pixels = to_tensor([s.image(k) for k in keys], 224)
+    with torch.no_grad():
+        a = forward_detr(model, maps, "resnet18_maps")
+        b = forward_detr(model, pixels, "pixels")
+    assert a.logits.shape == b.logits.shape == (2, 10, len(prov["categories"]) + 1)
+    torch.testing.assert_close(a.pred_boxes, b.pred_boxes, rtol=0, atol=2e-3)
+    torch.testing.assert_close(a.logits, b.logits, rtol=0, atol=2e-2)
+
+
+def test_maps_detector_needs_the_resnet_backbone_and_224px(tmp_path: Path) -> None:
+    root = tmp_path / "data"
+    make_toy_dataset(root, {"train": ["FloorPlan1"], "val": [], "test": []}, views_per_scene=2)
+    meta = json.loads((root / "dataset.json").read_text())
+    cfg = dataclasses.replace(tiny_cfg().detr, inputs="resnet18_maps", image_size=224)
+    with pytest.raises(ValueError, match="init_backbone"):
+        train_detr([root / "FloorPlan1"], meta["categories"], 1, cfg, torch.device("cpu"), 0, None)
+    sd = ResNet18(num_classes=22).state_dict()
+    bad = dataclasses.replace(cfg, image_size=128)
+    with pytest.raises(ValueError, match="224"):
+        train_detr([root / "FloorPlan1"], meta["categories"], 1, bad, torch.device("cpu"), 0, sd)
+    with pytest.raises(FileNotFoundError, match="resnet18_featuremap.hdf5"):
+        train_detr([root / "FloorPlan1"], meta["categories"], 1, cfg, torch.device("cpu"), 0, sd)

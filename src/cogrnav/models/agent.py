@@ -128,6 +128,10 @@ class Agent(nn.Module):
                 dropout=cfg.dropout,
             )
 
+        # Keeps the LSTM's gates out of saturation whatever scale the graph / TVD features drift to.
+        self.state_norm: nn.Module = (
+            nn.LayerNorm(cfg.state_dim) if cfg.state_norm else nn.Identity()
+        )
         # num_actions + 1 entries: the extra index is "no previous action" (episode start).
         self.action_embed = nn.Embedding(cfg.num_actions + 1, cfg.action_embed_dim)
         self.target_embed: nn.Embedding | None = None
@@ -212,7 +216,7 @@ class Agent(nn.Module):
         missing = [k for k in OBS_KEYS if k not in obs]
         if missing:
             raise KeyError(f"Agent.forward: observation is missing {missing}; expected {OBS_KEYS}")
-        parts = [self.state(obs), self.action_embed(obs["prev_action"])]
+        parts = [self.state_norm(self.state(obs)), self.action_embed(obs["prev_action"])]
         if self.target_embed is not None:
             parts.append(self.target_embed(obs["target"]))
         if self.cfg.target_detection:

@@ -87,6 +87,13 @@ class ModelConfig:
     well that short CPU trainings never learn *Done when the target is in view*. Every variant
     gets the same input, so the ablations stay comparable; False is the paper's input verbatim."""
 
+    state_norm: bool = True
+    """If True (default), a LayerNorm on the fused state before the LSTM (not in the paper, which
+    does not say how the state is scaled). Measured on the embedded world: without it the
+    COGR+TVD state grew to a std of ~22 during a quick-preset run, 96 % of the LSTM gate
+    pre-activations were beyond +-3 (saturated), and the policy never learned to condition
+    Done on the target's detection. Same for every variant, so the ablations stay comparable."""
+
     num_actions: int = 6
     """Actions of the task: MoveAhead, RotateLeft, RotateRight, LookUp, LookDown, Done."""
 
@@ -156,4 +163,7 @@ class ModelConfig:
             raise ValueError(
                 f"ModelConfig.from_dict: unknown field(s) {unknown}; known fields: {sorted(known)}"
             )
+        data = dict(data)
+        # Stored configs from before ``state_norm`` existed describe models built without it.
+        data.setdefault("state_norm", False)
         return cls(**data)

@@ -49,6 +49,9 @@ class Train:
     """Override the preset's square input size."""
     num_queries: int | None = None
     """Override the preset's number of object queries."""
+    inputs: Literal["pixels", "resnet18_maps"] | None = None
+    """Override what the detector reads: images through its own backbone, or the dataset's
+    stored ResNet-18 maps (frozen shared backbone; fast on CPU)."""
     layers: int | None = None
     """Override the preset's encoder and decoder depth (both)."""
     lr: float | None = None
@@ -118,6 +121,10 @@ def _config(args: Train) -> PerceptionConfig:
         d.image_size = args.image_size
     if args.num_queries is not None:
         d.num_queries = args.num_queries
+    if args.inputs is not None:
+        d.inputs = args.inputs
+        if args.inputs == "resnet18_maps" and args.image_size is None:
+            d.image_size = 224
     if args.layers is not None:
         d.encoder_layers = d.decoder_layers = args.layers
     if args.lr is not None:
@@ -171,7 +178,7 @@ def run_train(args: Train) -> dict[str, Any]:
 
 def run_eval(args: Eval) -> dict[str, Any]:
     from cogrnav.perception.data import min_pixels_of, resolve_device, split_scenes
-    from cogrnav.perception.detr import DETR_WEIGHTS, evaluate_detr, load_detr
+    from cogrnav.perception.detr import DETR_WEIGHTS, evaluate_detr, inputs_of, load_detr
 
     root = Path(args.data)
     meta = _read_meta(root)
@@ -188,6 +195,7 @@ def run_eval(args: Eval) -> dict[str, Any]:
         int(prov["config"]["image_size"]),
         device,
         args.batch_size,
+        inputs_of(prov),
     )
     _print_eval(args.split, res)
     if args.out is not None:
@@ -197,7 +205,7 @@ def run_eval(args: Eval) -> dict[str, Any]:
 
 def run_export(args: Export) -> list[dict[str, Any]]:
     from cogrnav.perception.data import resolve_device
-    from cogrnav.perception.detr import DETR_WEIGHTS, load_detr
+    from cogrnav.perception.detr import DETR_WEIGHTS, inputs_of, load_detr
     from cogrnav.perception.stages import DETECTION_COLUMNS, write_detections
 
     root = Path(args.data)
@@ -214,7 +222,11 @@ def run_export(args: Export) -> list[dict[str, Any]]:
         if args.score_threshold is not None
         else float(prov["config"]["score_threshold"])
     )
-    models = {"detr": model, "image_size": int(prov["config"]["image_size"])}
+    models = {
+        "detr": model,
+        "image_size": int(prov["config"]["image_size"]),
+        "inputs": inputs_of(prov),
+    }
     scenes = args.scenes or [s for names in meta["splits"].values() for s in names]
     infos = []
     for s in scenes:

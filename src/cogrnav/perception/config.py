@@ -33,8 +33,16 @@ class DetrTrainConfig:
     """Attention heads per layer."""
     dropout: float = 0.1
     """Transformer dropout (DETR's 0.1; 0 converges faster in short schedules on small data)."""
+    inputs: Literal["pixels", "resnet18_maps"] = "pixels"
+    """What the transformer reads. ``pixels``: the image through DETR's own ResNet-18 backbone,
+    fine-tuned at ``lr_backbone`` (DETR as published). ``resnet18_maps``: the dataset's stored
+    ResNet-18 layer4 maps (``resnet18_featuremap.hdf5``, 7 x 7 at 224 px), i.e. a frozen backbone
+    shared with the agent's visual input. Training then never runs a backbone, which is what
+    makes a CPU schedule long enough for DETR to learn (the ``quick`` preset). The saved model's
+    own backbone holds the same weights, so it also runs on pixels (e.g. on a robot)."""
     image_size: int = 300
-    """Square input size the detector sees (images are resized; boxes are predicted normalised)."""
+    """Square input size the detector sees (images are resized; boxes are predicted normalised).
+    With ``inputs = "resnet18_maps"`` this is 224, the maps' input size."""
     steps: int = 20000
     """Optimiser steps."""
     batch_size: int = 16
@@ -55,7 +63,7 @@ class DetrTrainConfig:
     """Initialise the DETR backbone from the dataset's ResNet-18 weights (user ImageNet file or the
     self-pretrained one), as DETR starts from an ImageNet backbone. False = random backbone."""
     flip: bool = True
-    """Random horizontal flips during training (boxes flipped with the image)."""
+    """Random horizontal flips during training (boxes flipped with the image); pixels only."""
     score_threshold: float = 0.1
     """Export: a class's best query is written only if its class probability is at least this."""
     eval_splits: tuple[str, ...] = ("val", "test")
@@ -122,23 +130,26 @@ class PerceptionConfig:
         return dataclasses.replace(PRESETS[name], detr=dataclasses.replace(PRESETS[name].detr))
 
 
-# A DETR small enough to learn in minutes on 2 CPU cores: ResNet-18 backbone at 128 px (4x4
-# tokens), 2+2 transformer layers, 25 queries (a synthetic room rarely shows more objects), no
-# dropout. On the toy data (benchmarks' frames) 1500 such steps at 96 px reached mAP@0.5 ~0.1 on
-# held-out frames from a self-pretrained backbone, while 250 steps stayed near 0: DETR needs its
-# steps, so this schedule is the shortest that is worth running.
+# A DETR small enough to learn in minutes on 2 CPU cores: it reads the dataset's stored ResNet-18
+# maps (frozen shared backbone, 7x7 tokens at 224 px), so a step is only the transformer (2+2
+# layers, 25 queries: a synthetic room rarely shows more objects) and the Hungarian matching.
+# Training on images through the backbone (the previous CPU configuration, 128 px, 1,500 steps)
+# reached mAP@0.5 0.0 on held-out rooms (docs/benchmarks.md).
 _CPU_DETR = DetrTrainConfig(
+    inputs="resnet18_maps",
     num_queries=25,
     encoder_layers=2,
     decoder_layers=2,
     ffn_dim=512,
     dropout=0.0,
-    image_size=128,
-    steps=1500,
-    batch_size=8,
-    lr=2e-4,
-    lr_backbone=2e-5,
-    log_every=100,
+    image_size=224,
+    steps=3000,
+    batch_size=32,
+    lr=3e-4,
+    lr_backbone=0.0,
+    warmup_steps=100,
+    flip=False,
+    log_every=250,
 )
 
 PRESETS: dict[str, PerceptionConfig] = {
@@ -148,7 +159,14 @@ PRESETS: dict[str, PerceptionConfig] = {
         pretrain_image_size=64,
         batch_size=16,
         detr=dataclasses.replace(
-            _CPU_DETR, steps=4, batch_size=2, image_size=64, num_queries=10, log_every=0
+            _CPU_DETR,
+            inputs="pixels",
+            steps=4,
+            batch_size=2,
+            image_size=64,
+            num_queries=10,
+            lr_backbone=2e-5,
+            log_every=0,
         ),
         progress=False,
     ),

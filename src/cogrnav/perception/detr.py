@@ -137,6 +137,59 @@ def _targets(gt: GtBoxes, width: int, height: int, flip: bool) -> dict[str, Tens
     }
 
 
+MAPS_FILE = "resnet18_featuremap.hdf5"
+"""The resnet18 stage's output, read by ``inputs = "resnet18_maps"`` detectors."""
+
+
+class SceneMaps:
+    """One scene's stored ResNet-18 layer4 maps, ``(512, 7, 7)`` float16 per key (a context manager)."""
+
+    def __init__(self, scene_dir: Path) -> None:
+        import h5py
+
+        path = Path(scene_dir) / MAPS_FILE
+        if not path.exists():
+            raise FileNotFoundError(
+                f"{path}: missing; a DETR with inputs='resnet18_maps' reads the resnet18 stage's "
+                "maps (run `cogrnav bake` with perception so that stage writes them first)"
+            )
+        self._h5 = h5py.File(path, "r")
+
+    def maps(self, keys: list[str]) -> np.ndarray:
+        """``(len(keys), 512, 7, 7)`` float16."""
+        return np.concatenate([self._h5[k][()] for k in keys], axis=0)
+
+    def close(self) -> None:
+        self._h5.close()
+
+    def __enter__(self) -> SceneMaps:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def inputs_of(model_or_prov: Any) -> str:
+    """``pixels`` or ``resnet18_maps``: what a loaded detector (or its provenance dict) reads."""
+    cfg = model_or_prov.get("config", {}) if isinstance(model_or_prov, dict) else {}
+    return str(cfg.get("inputs", "pixels"))
+
+
+def forward_detr(
+    model: Any, x: Tensor, inputs: str, labels: list[dict[str, Tensor]] | None = None
+) -> Any:
+    """One DETR forward on pixels ``(B, 3, S, S)`` or on ResNet-18 maps ``(B, 512, 7, 7)``.
+
+    For maps, DETR's own 1x1 input projection makes the ``(B, 49, d_model)`` sequence that
+    ``DetrForObjectDetection`` accepts as ``inputs_embeds`` (it then adds the sine position
+    embedding of the 7 x 7 grid itself), so everything after the backbone is transformers' code.
+    """
+    if inputs == "resnet18_maps":
+        emb = model.model.input_projection(x.float()).flatten(2).transpose(1, 2)  # (B, 49, d)
+        return model(pixel_values=None, inputs_embeds=emb, labels=labels)
+    return model(pixel_values=x, labels=labels)
+
+
 def _lr_factor(step: int, cfg: DetrTrainConfig) -> float:
     """Linear warm-up, then cosine decay to 10 % (converges better than DETR's single step drop
     in a schedule of a few hundred CPU steps)."""
@@ -173,42 +226,80 @@ def train_detr(
     model = build_detr(cfg, categories)
     if cfg.init_backbone and backbone_sd is not None:
         init_backbone(model, backbone_sd)
+    use_maps = cfg.inputs == "resnet18_maps"
+    if use_maps:
+        if backbone_sd is None or not cfg.init_backbone:
+            raise ValueError(
+                "DetrTrainConfig.inputs='resnet18_maps' reads the dataset's ResNet-18 maps, so "
+                "the detector's backbone must be those weights: keep init_backbone=True and "
+                "bake the resnet18 stage first"
+            )
+        if cfg.image_size != 224:
+            raise ValueError(
+                f"DetrTrainConfig.image_size={cfg.image_size}: with inputs='resnet18_maps' it must "
+                "be 224, the size the resnet18 stage's maps are computed at (so the saved model "
+                "gives the same detections on pixels)"
+            )
+        # Frozen: the stored maps are this backbone's output, so nothing would train it anyway.
+        model.model.freeze_backbone()
     model.to(device).train()
     scenes = [SceneImages(d) for d in scene_dirs]
     try:
         items = [(si, k) for si, s in enumerate(scenes) for k in s.keys]
         if not items:
             raise ValueError(f"no views in training scenes {[d.name for d in scene_dirs]}")
+        bank: np.ndarray | None = None
+        if use_maps:
+            # Every training map in memory ((V, 512, 7, 7) f16: ~50 KB a view): a step is then
+            # a gather plus the transformer, with no decoding and no backbone.
+            bank = np.empty((len(items), cfg_maps_channels(backbone_sd), 7, 7), dtype=np.float16)
+            pos = 0
+            for d, s in zip(scene_dirs, scenes, strict=True):
+                with SceneMaps(d) as sm:
+                    for i in range(0, len(s.keys), 256):
+                        chunk = sm.maps(s.keys[i : i + 256])
+                        bank[pos : pos + len(chunk)] = chunk
+                        pos += len(chunk)
         backbone_params = [
             p for n, p in model.named_parameters() if "backbone" in n and p.requires_grad
         ]
         other = [p for n, p in model.named_parameters() if "backbone" not in n and p.requires_grad]
+        groups: list[dict[str, Any]] = [{"params": other, "lr": cfg.lr}]
+        base_lrs = [cfg.lr]
+        if backbone_params:
+            groups.append({"params": backbone_params, "lr": cfg.lr_backbone})
+            base_lrs.append(cfg.lr_backbone)
         opt = torch.optim.AdamW(
-            [{"params": other, "lr": cfg.lr}, {"params": backbone_params, "lr": cfg.lr_backbone}],
+            groups,
             weight_decay=cfg.weight_decay,
             foreach=True,  # one fused update over all tensors: much faster on CPU
         )
-        base_lrs = [cfg.lr, cfg.lr_backbone]
         curve: list[dict[str, float]] = []
         n_boxes = 0
         for step in range(cfg.steps):
             for g, lr in zip(opt.param_groups, base_lrs, strict=True):
                 g["lr"] = lr * _lr_factor(step, cfg)
             idx = rng.integers(0, len(items), size=cfg.batch_size)
-            flips = rng.random(cfg.batch_size) < (0.5 if cfg.flip else 0.0)
+            # Maps are not flipped: the maps of a mirrored image are not the mirrored maps.
+            flips = rng.random(cfg.batch_size) < (0.5 if cfg.flip and not use_maps else 0.0)
             imgs, labels = [], []
             for i, flip in zip(idx, flips, strict=True):
                 s, key = scenes[items[i][0]], items[i][1]
-                img = s.image(key)
-                h, w = img.shape[:2]
-                if flip:
-                    img = np.ascontiguousarray(img[:, ::-1])
-                imgs.append(img)
+                w, h = s.image_size()
+                if bank is None:
+                    img = s.image(key)
+                    h, w = img.shape[:2]
+                    if flip:
+                        img = np.ascontiguousarray(img[:, ::-1])
+                    imgs.append(img)
                 gt = s.boxes(key, categories, min_pixels)
                 n_boxes += len(gt.labels)
                 labels.append({k: v.to(device) for k, v in _targets(gt, w, h, bool(flip)).items()})
-            x = to_tensor(imgs, cfg.image_size).to(device)
-            out = model(pixel_values=x, labels=labels)
+            if bank is not None:
+                x = torch.from_numpy(bank[idx]).to(device)  # (B, 512, 7, 7)
+            else:
+                x = to_tensor(imgs, cfg.image_size).to(device)
+            out = forward_detr(model, x, cfg.inputs, labels)
             opt.zero_grad(set_to_none=True)
             out.loss.backward()
             if cfg.grad_clip > 0:
@@ -232,6 +323,7 @@ def train_detr(
     prov = {
         "source": "trained",
         "implementation": "transformers.DetrForObjectDetection (ResNet-18 backbone)",
+        "inputs": cfg.inputs,
         "scenes": [d.name for d in scene_dirs],
         "views": len(items),
         "gt_boxes_seen": n_boxes,
@@ -248,6 +340,13 @@ def train_detr(
         "torch_threads": torch.get_num_threads(),
     }
     return model, prov
+
+
+def cfg_maps_channels(sd: dict[str, Tensor] | None) -> int:
+    """Channels of the ResNet layer4 maps (512 for ResNet-18), read from its weights."""
+    if sd is None:
+        return 512
+    return int(sd["layer4.1.bn2.weight"].shape[0]) if "layer4.1.bn2.weight" in sd else 512
 
 
 def _cfg_dict(cfg: DetrTrainConfig) -> dict[str, Any]:
@@ -310,6 +409,34 @@ def infer(model: Any, images: list[np.ndarray], image_size: int, device: torch.d
     return model(pixel_values=x)
 
 
+@torch.no_grad()
+def scene_outputs(
+    model: Any,
+    scene: SceneImages,
+    inputs: str,
+    image_size: int,
+    device: torch.device,
+    batch_size: int = 32,
+) -> Iterator[tuple[list[str], Any]]:
+    """Run the detector over every view of one scene in batches: yields ``(keys, output)``.
+
+    ``inputs`` is the detector's (:func:`inputs_of`): pixels decode the images, maps read the
+    scene's ``resnet18_featuremap.hdf5`` (no image decoding, no backbone).
+    """
+    maps = SceneMaps(scene.scene_dir) if inputs == "resnet18_maps" else None
+    try:
+        for i in range(0, len(scene.keys), batch_size):
+            keys = scene.keys[i : i + batch_size]
+            if maps is not None:
+                x = torch.from_numpy(maps.maps(keys)).to(device)
+            else:
+                x = to_tensor([scene.image(k) for k in keys], image_size).to(device)
+            yield keys, forward_detr(model, x, inputs)
+    finally:
+        if maps is not None:
+            maps.close()
+
+
 def _cxcywh_to_xyxy_pixels(b: Tensor, width: int, height: int) -> Tensor:
     cx, cy, w, h = b.unbind(-1)
     xyxy = torch.stack([cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2], -1)
@@ -357,18 +484,18 @@ def evaluate_detr(
     image_size: int,
     device: torch.device,
     batch_size: int = 32,
+    inputs: str = "pixels",
 ) -> dict[str, Any]:
-    """mAP@0.5 (per category and mean over categories with gt) on every view of ``scene_dirs``."""
+    """mAP@0.5 (per category and mean over categories with gt) on every view of ``scene_dirs``.
+
+    ``inputs``: what the detector reads (:func:`inputs_of` of its provenance)."""
     t0 = time.perf_counter()
     records: list[ImageDetections] = []
     for d in scene_dirs:
         with SceneImages(d) as s:
-            for i in range(0, len(s.keys), batch_size):
-                keys = s.keys[i : i + batch_size]
-                imgs = [s.image(k) for k in keys]
-                out = infer(model, imgs, image_size, device)
+            w, h = s.image_size()
+            for keys, out in scene_outputs(model, s, inputs, image_size, device, batch_size):
                 for j, k in enumerate(keys):
-                    h, w = imgs[j].shape[:2]
                     b, sc, lb = query_predictions(out.logits[j], out.pred_boxes[j], w, h)
                     gt = s.boxes(k, categories, min_pixels)
                     records.append(ImageDetections(b, sc, lb, gt.boxes, gt.labels))
@@ -441,7 +568,7 @@ def train_or_reuse(
             continue
         res = evaluate_detr(
             model, [root / s for s in scenes], categories, min_px, cfg.detr.image_size, device,
-            cfg.batch_size,
+            cfg.batch_size, cfg.detr.inputs,
         )  # fmt: skip
         prov["eval"][split] = res
         if log is not None:

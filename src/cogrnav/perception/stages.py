@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -273,10 +274,11 @@ class DetectionStage(_CachedModels):
             if self.cfg.detector == "oracle":
                 entry["resnet"], _ = load_resnet(root, device)
             else:
-                from cogrnav.perception.detr import load_detr
+                from cogrnav.perception.detr import inputs_of, load_detr
 
                 entry["detr"], prov = load_detr(root / DETR_WEIGHTS, device)
                 entry["image_size"] = int(prov["config"]["image_size"])
+                entry["inputs"] = inputs_of(prov)
             self._cache[key] = entry
         return self._cache[key]  # type: ignore[no-any-return]
 
@@ -309,7 +311,7 @@ def write_detections(
 
     ``models`` holds ``resnet`` (oracle) or ``detr`` + ``image_size`` (DETR).
     """
-    from cogrnav.perception.detr import export_rows, infer
+    from cogrnav.perception.detr import export_rows, scene_outputs
 
     t0 = time.perf_counter() if t0 is None else t0
     apply_threads(cfg.torch_threads)
@@ -327,23 +329,30 @@ def write_detections(
         f.attrs["detector"] = label
         f.attrs["columns"] = DETECTION_COLUMNS
         f.attrs["categories"] = ",".join(categories)
-        for i in range(0, len(s.keys), bs):
-            keys = s.keys[i : i + bs]
-            imgs = [s.image(k) for k in keys]
+
+        def batches() -> Iterator[tuple[list[str], list[dict[str, np.ndarray]]]]:
             if "resnet" in models:
-                c3 = extract_layer3(
-                    models["resnet"], imgs, device, cfg.use_bf16(device)
-                )  # (B,256,14,14)
-                rows = []
-                for j, k in enumerate(keys):
-                    h, w = imgs[j].shape[:2]
-                    rows.append(oracle_detections(s.boxes(k, categories, min_px), c3[j], w, h))
-            else:
-                out = infer(models["detr"], imgs, models["image_size"], device)
-                rows = []
-                for j in range(len(keys)):
-                    h, w = imgs[j].shape[:2]
-                    rows.append(
+                for i in range(0, len(s.keys), bs):
+                    keys = s.keys[i : i + bs]
+                    imgs = [s.image(k) for k in keys]
+                    c3 = extract_layer3(models["resnet"], imgs, device, cfg.use_bf16(device))
+                    yield (
+                        keys,
+                        [
+                            oracle_detections(  # width, height of the stored image
+                                s.boxes(k, categories, min_px), c3[j], img.shape[1], img.shape[0]
+                            )
+                            for j, (k, img) in enumerate(zip(keys, imgs, strict=True))
+                        ],
+                    )  # c3: (B, 256, 14, 14)
+                return
+            w, h = s.image_size()
+            for keys, out in scene_outputs(
+                models["detr"], s, models.get("inputs", "pixels"), models["image_size"], device, bs
+            ):
+                yield (
+                    keys,
+                    [
                         export_rows(
                             out.logits[j],
                             out.pred_boxes[j],
@@ -352,7 +361,11 @@ def write_detections(
                             h,
                             cfg.detr.score_threshold,
                         )
-                    )
+                        for j in range(len(keys))
+                    ],
+                )
+
+        for keys, rows in batches():
             for k, r in zip(keys, rows, strict=True):
                 g = f.create_group(k)
                 for name, arr in r.items():

@@ -27,6 +27,8 @@ def model_config_for(cfg: TrainConfig, variant: str | None = None) -> ModelConfi
         over["hidden_dim"] = cfg.hidden_dim
     if cfg.state_dim is not None:
         over["state_dim"] = cfg.state_dim
+    if cfg.target_embed_dim is not None:
+        over["target_embed_dim"] = cfg.target_embed_dim
     return ModelConfig.preset(variant or cfg.variant, **over)
 
 

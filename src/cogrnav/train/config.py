@@ -113,6 +113,10 @@ class TrainConfig:
     state_dim: int | None = None
     """Override ``ModelConfig.state_dim`` (fused state width); None keeps the preset."""
 
+    target_embed_dim: int | None = None
+    """Override ``ModelConfig.target_embed_dim`` (a learned target embedding fed to the LSTM;
+    0 = the paper's input); None keeps the preset."""
+
     seed: int = 0
     """Seed of python/numpy/torch RNGs and of the env samplers (rank / worker offsets added)."""
 
@@ -228,8 +232,9 @@ PRESETS: dict[str, dict[str, Any]] = {
         hidden_dim=128,
         state_dim=128,
         # Minutes of CPU are ~1e-4 of the paper's budget: a larger step and a shortest-path
-        # imitation term (off in `paper`) make such a short run learn at all. Measured: switching
-        # the term off after 60k of 90k frames made GAL+TVD's training SR fall from 29 % to 6 %.
+        # imitation term (off in `paper`) make such a short run learn at all. Measured (before
+        # the state LayerNorm, docs/paper-mapping.md item 29): switching the term off after 60k
+        # of 90k frames made GAL+TVD's training SR fall from 29 % to 6 %.
         lr=1e-3,
         imitation_coef=1.0,
         imitation_frames=0,

@@ -108,3 +108,15 @@ def test_checkpoint_atomic_weights_only_and_listing(tmp_path: Path) -> None:
     assert prune_checkpoints(run, keep=1) == [p1] and list_checkpoints(run) == [p2]
     with pytest.raises(FileNotFoundError, match="no checkpoints"):
         resolve_checkpoint(tmp_path / "x_run" if (tmp_path / "x_run").mkdir() is None else tmp_path)
+
+
+def test_model_size_overrides_reach_the_model_config() -> None:
+    from cogrnav.train.builder import model_config_for
+    from cogrnav.train.config import preset
+
+    plain = model_config_for(preset("quick", variant="cogr_tvd"))
+    assert (plain.hidden_dim, plain.state_dim, plain.target_embed_dim) == (128, 128, 0)
+    assert plain.state_norm and plain.target_detection
+    cfg = preset("quick", variant="gal_tvd", hidden_dim=64, target_embed_dim=16)
+    m = model_config_for(cfg)
+    assert (m.variant, m.hidden_dim, m.state_dim, m.target_embed_dim) == ("gal_tvd", 64, 128, 16)

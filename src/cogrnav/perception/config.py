@@ -38,8 +38,9 @@ class DetrTrainConfig:
     fine-tuned at ``lr_backbone`` (DETR as published). ``resnet18_maps``: the dataset's stored
     ResNet-18 layer4 maps (``resnet18_featuremap.hdf5``, 7 x 7 at 224 px), i.e. a frozen backbone
     shared with the agent's visual input. Training then never runs a backbone, which is what
-    makes a CPU schedule long enough for DETR to learn (the ``quick`` preset). The saved model's
-    own backbone holds the same weights, so it also runs on pixels (e.g. on a robot)."""
+    makes a CPU schedule long enough for DETR to learn (the ``quick`` preset). Training holds
+    every training view's map in memory (~50 KB a view, e.g. 0.8 GB for ``quick``). The saved
+    model's own backbone holds the same weights, so it also runs on pixels (e.g. on a robot)."""
     image_size: int = 300
     """Square input size the detector sees (images are resized; boxes are predicted normalised).
     With ``inputs = "resnet18_maps"`` this is 224, the maps' input size."""

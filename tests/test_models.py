@@ -416,8 +416,9 @@ def test_agent_can_fit_a_batch(variant: str) -> None:
 
 
 def test_state_norm_keeps_the_lstm_input_at_unit_scale_whatever_the_fusion_scale() -> None:
-    """The fused state may drift to large values (measured: std ~22 in COGR+TVD); the LayerNorm
-    keeps the LSTM's input, and hence its gates, unsaturated. Off, the state passes unchanged."""
+    """The fused state may drift to large values (measured: std 23 in a quick COGR+TVD run);
+    the LayerNorm keeps the LSTM's input, and hence its gates, unsaturated. Off, the state
+    passes unchanged."""
     obs = random_obs(16)
     for norm in (True, False):
         agent = make_agent("cogr_tvd", state_norm=norm)

@@ -89,10 +89,10 @@ class ModelConfig:
 
     state_norm: bool = True
     """If True (default), a LayerNorm on the fused state before the LSTM (not in the paper, which
-    does not say how the state is scaled). Measured on the embedded world: without it the
-    COGR+TVD state grew to a std of ~22 during a quick-preset run, 96 % of the LSTM gate
-    pre-activations were beyond +-3 (saturated), and the policy never learned to condition
-    Done on the target's detection. Same for every variant, so the ablations stay comparable."""
+    does not say how the state is scaled). Measured with ``tools/diagnose_policy.py`` on a
+    quick-preset COGR+TVD run without it: state std 5.0, 56 % of the LSTM gate pre-activations
+    beyond +-3 (saturated), and a policy that never learned when to call Done (greedy SR 0.5 %;
+    docs/paper-mapping.md item 29). Same for every variant, so the ablations stay comparable."""
 
     num_actions: int = 6
     """Actions of the task: MoveAhead, RotateLeft, RotateRight, LookUp, LookDown, Done."""

@@ -30,6 +30,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from cogrnav.offline.reader import RESNET
 from cogrnav.perception.ap import ImageDetections, mean_average_precision
 from cogrnav.perception.config import DetrTrainConfig, PerceptionConfig
 from cogrnav.perception.data import GtBoxes, SceneImages, to_tensor
@@ -137,17 +138,13 @@ def _targets(gt: GtBoxes, width: int, height: int, flip: bool) -> dict[str, Tens
     }
 
 
-MAPS_FILE = "resnet18_featuremap.hdf5"
-"""The resnet18 stage's output, read by ``inputs = "resnet18_maps"`` detectors."""
-
-
 class SceneMaps:
     """One scene's stored ResNet-18 layer4 maps, ``(512, 7, 7)`` float16 per key (a context manager)."""
 
     def __init__(self, scene_dir: Path) -> None:
         import h5py
 
-        path = Path(scene_dir) / MAPS_FILE
+        path = Path(scene_dir) / RESNET
         if not path.exists():
             raise FileNotFoundError(
                 f"{path}: missing; a DETR with inputs='resnet18_maps' reads the resnet18 stage's "
@@ -169,10 +166,10 @@ class SceneMaps:
         self.close()
 
 
-def inputs_of(model_or_prov: Any) -> str:
-    """``pixels`` or ``resnet18_maps``: what a loaded detector (or its provenance dict) reads."""
-    cfg = model_or_prov.get("config", {}) if isinstance(model_or_prov, dict) else {}
-    return str(cfg.get("inputs", "pixels"))
+def inputs_of(provenance: dict[str, Any]) -> str:
+    """``pixels`` or ``resnet18_maps``: what a saved detector reads (detectors saved before the
+    field existed read pixels)."""
+    return str(provenance.get("config", {}).get("inputs", "pixels"))
 
 
 def forward_detr(
@@ -252,12 +249,13 @@ def train_detr(
         if use_maps:
             # Every training map in memory ((V, 512, 7, 7) f16: ~50 KB a view): a step is then
             # a gather plus the transformer, with no decoding and no backbone.
-            bank = np.empty((len(items), cfg_maps_channels(backbone_sd), 7, 7), dtype=np.float16)
             pos = 0
             for d, s in zip(scene_dirs, scenes, strict=True):
                 with SceneMaps(d) as sm:
                     for i in range(0, len(s.keys), 256):
                         chunk = sm.maps(s.keys[i : i + 256])
+                        if bank is None:
+                            bank = np.empty((len(items), *chunk.shape[1:]), dtype=np.float16)
                         bank[pos : pos + len(chunk)] = chunk
                         pos += len(chunk)
         backbone_params = [
@@ -342,13 +340,6 @@ def train_detr(
     return model, prov
 
 
-def cfg_maps_channels(sd: dict[str, Tensor] | None) -> int:
-    """Channels of the ResNet layer4 maps (512 for ResNet-18), read from its weights."""
-    if sd is None:
-        return 512
-    return int(sd["layer4.1.bn2.weight"].shape[0]) if "layer4.1.bn2.weight" in sd else 512
-
-
 def _cfg_dict(cfg: DetrTrainConfig) -> dict[str, Any]:
     import dataclasses
 
@@ -400,13 +391,6 @@ def load_detr(weights_dir: Path, device: torch.device) -> tuple[Any, dict[str, A
     with _quiet_transformers():
         model: Any = DetrForObjectDetection.from_pretrained(weights_dir, local_files_only=True)
     return model.to(device).eval(), json.loads(prov_path.read_text())
-
-
-@torch.no_grad()
-def infer(model: Any, images: list[np.ndarray], image_size: int, device: torch.device) -> Any:
-    """Forward a list of (H, W, 3) uint8 images; returns transformers' detection output."""
-    x = to_tensor(images, image_size).to(device)
-    return model(pixel_values=x)
 
 
 @torch.no_grad()

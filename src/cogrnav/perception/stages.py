@@ -28,6 +28,7 @@ import numpy as np
 import torch
 
 from cogrnav.offline.io import atomic_path, write_json_atomic
+from cogrnav.offline.reader import DETR, RESNET
 from cogrnav.perception.config import PerceptionConfig
 from cogrnav.perception.data import (
     SceneImages,
@@ -48,8 +49,8 @@ from cogrnav.perception.resnet import (
     sha256_of,
 )
 
-RESNET_FILE = "resnet18_featuremap.hdf5"
-DETECTION_FILE = "detr_features_22cls.hdf5"
+RESNET_FILE = RESNET  # the reader's name for the file, so writer and reader agree
+DETECTION_FILE = DETR
 RESNET_WEIGHTS = "weights/resnet18.pt"
 RESNET_PROVENANCE = "weights/resnet18.json"
 DETECTION_COLUMNS = (

@@ -134,8 +134,7 @@ class PerceptionConfig:
 # A DETR small enough to learn in minutes on 2 CPU cores: it reads the dataset's stored ResNet-18
 # maps (frozen shared backbone, 7x7 tokens at 224 px), so a step is only the transformer (2+2
 # layers, 25 queries: a synthetic room rarely shows more objects) and the Hungarian matching.
-# Training on images through the backbone (the previous CPU configuration, 128 px, 1,500 steps)
-# reached mAP@0.5 0.0 on held-out rooms (docs/benchmarks.md).
+# Its measured held-out mAP is in docs/benchmarks.md.
 _CPU_DETR = DetrTrainConfig(
     inputs="resnet18_maps",
     num_queries=25,

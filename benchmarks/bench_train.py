@@ -1,17 +1,21 @@
-"""Training throughput: the batched trainer vs faithful A3C, side by side in one run.
+"""Training throughput: the batched trainer (resident features, bf16) vs faithful A3C, side by side.
 
-    python benchmarks/bench_train.py --data data/smoke --frames 4000 --workers 2 --num-envs 16
+    python benchmarks/bench_train.py --data data/smoke --prior prior.json --frames 12000
 
-Both train the same variant on the same dataset for ``--frames`` environment steps on CPU.
-The batched trainer runs in this process with ``--threads`` torch threads (default: the number
-of A3C workers, so both use the same cores); A3C runs ``--workers`` worker processes with one
-thread each. Reported: frames/s over the training loop (batched: after setup; A3C: "steady",
-from the first finished episode, and "wall", including the workers' start-up).
+Rows, all in this one process run on the same cores (so their ratios are meaningful):
 
-Without ``--data`` the tiny hand-made test dataset (tests/datasets.py) is written to a temporary
-folder; its scenes are small, so the numbers measure the trainers, not feature loading.
-Results are printed as a table and written as JSON (``--out``). Numbers depend on the machine:
-run on a quiet one.
+* ``quick``: ``cogrnav train --preset quick --variant cogr_tvd`` (the preset's envs, rollout,
+  model size, threads, and ``--amp auto``);
+* ``quick, amp off``: the same in float32 (what bf16 autocast buys);
+* ``quick, PR stage 2``: the same with a frozen GAL+TVD teacher (its forward counts);
+* ``paper size``: the same trainer with the paper's LSTM / state width 512;
+* ``a3c`` rows: the lineage's Hogwild A3C (``--workers`` processes x 1 thread), at the quick
+  and at the paper model size; the ``x A3C`` column divides by the A3C row of the same size.
+
+frames/s is the trainer's own steady count (after setup: dataset, feature store, model);
+``--device cuda`` runs the batched rows on the GPU and is skipped with a message when there is
+none. Results are printed as a table and written as JSON (``--out``). Numbers depend on the
+machine: run on a quiet one.
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import tyro
 
@@ -32,20 +37,18 @@ class BenchConfig:
 
     data: Path | None = None
     """Offline dataset root; None: write the tiny test dataset to a temporary folder."""
-    variant: str = "gal_tvd"
-    """Model variant (gal_tvd needs no prior file)."""
-    frames: int = 2000
-    """Training frames per trainer."""
+    prior: Path | None = None
+    """Prior file for the COGR rows; None: a uniform prior written next to the runs."""
+    frames: int = 12000
+    """Training frames per batched row."""
+    a3c_frames: int = 3000
+    """Training frames per A3C row (A3C is ~20x slower: fewer frames keep the run short)."""
     workers: int = 2
-    """A3C worker processes (the paper's lineage uses one env per worker)."""
-    num_envs: int = 16
-    """Batched trainer: envs stepped together."""
-    rollout: int = 20
-    """Batched trainer: n-step rollout length."""
-    threads: int | None = None
-    """Batched trainer torch threads (None: = workers, the same core budget as A3C)."""
-    hidden_dim: int | None = None
-    """Override the LSTM size (None: the paper's 512)."""
+    """A3C worker processes (the lineage uses one env per worker)."""
+    device: str = "cpu"
+    """Device of the batched rows: cpu or cuda (skipped with a message without a GPU)."""
+    skip_a3c: bool = False
+    """Leave the A3C rows out (e.g. on a GPU machine)."""
     out: Path = Path("benchmarks/results/bench_train.json")
     """Where to write the JSON results."""
 
@@ -57,66 +60,88 @@ def _tiny_dataset(tmp: Path) -> Path:
     return write_dataset(tmp / "data")
 
 
-def run(cfg: BenchConfig) -> dict[str, dict[str, float]]:
-    import torch
+def _uniform_prior(data: Path, out: Path) -> Path:
+    from cogrnav.commonsense.prior import Prior
+    from cogrnav.offline.reader import OfflineDataset
 
-    from cogrnav.train.config import TrainConfig
+    fam = OfflineDataset(data).family
+    return Prior.uniform(fam.targets, fam.categories).save(out)
+
+
+def run(cfg: BenchConfig) -> list[dict[str, Any]]:
+    from cogrnav.train.config import preset
     from cogrnav.train.launch import train
 
     tmp = Path(tempfile.mkdtemp(prefix="bench_train_"))
     data = cfg.data or _tiny_dataset(tmp)
-    common = dict(
-        data=data, variant=cfg.variant, total_frames=cfg.frames, progress=False,
-        checkpoint_every=10**12, log_every=max(cfg.frames // 4, 1), hidden_dim=cfg.hidden_dim,
-        state_dim=cfg.hidden_dim, device="cpu",
-    )  # fmt: skip
-    threads = cfg.threads or cfg.workers
-    torch.set_num_threads(threads)
-    t = time.perf_counter()
-    b = train(
-        TrainConfig(
-            out=tmp / "batched", trainer="batched", num_envs=cfg.num_envs, rollout=cfg.rollout,
-            threads=threads, **common,  # type: ignore[arg-type]
-        ),
-        echo=False,
-    )  # fmt: skip
-    b_wall = time.perf_counter() - t
-    t = time.perf_counter()
-    a = train(
-        TrainConfig(out=tmp / "a3c", trainer="a3c", workers=cfg.workers, **common),  # type: ignore[arg-type]
-        echo=False,
-    )
-    a_wall = time.perf_counter() - t
-    return {
-        "batched": {"frames": b["frames"], "fps": b["fps"], "wall_s": b_wall, "threads": threads,
-                    "num_envs": cfg.num_envs},
-        "a3c": {"frames": a["frames"], "fps": a["fps_steady"], "fps_wall": a["fps"], "wall_s": a_wall,
-                "workers": cfg.workers},
-    }  # fmt: skip
+    prior = cfg.prior or _uniform_prior(data, tmp / "prior.json")
+    quiet: dict[str, Any] = dict(progress=False, checkpoint_every=10**12)
+
+    def batched(name: str, frames: int, **kw: Any) -> dict[str, Any]:
+        c = preset("quick", data=data, prior=prior, variant="cogr_tvd", out=tmp / name,
+                   total_frames=frames, log_every=max(frames // 3, 1), device=cfg.device,
+                   **quiet, **kw)  # fmt: skip
+        t = time.perf_counter()
+        r = train(c, echo=False)
+        return {"row": name, "trainer": "batched", "fps": r["fps"], "frames": r["frames"],
+                "wall_s": time.perf_counter() - t, "num_envs": c.num_envs,
+                "threads": c.threads, "amp": c.amp, "hidden": kw.get("hidden_dim", 128)}  # fmt: skip
+
+    def a3c(name: str, **kw: Any) -> dict[str, Any]:
+        c = preset("quick", data=data, prior=prior, variant="cogr_tvd", out=tmp / name,
+                   trainer="a3c", workers=cfg.workers, imitation_coef=0.0,
+                   total_frames=cfg.a3c_frames, log_every=max(cfg.a3c_frames // 3, 1),
+                   device="cpu", **quiet, **kw)  # fmt: skip
+        t = time.perf_counter()
+        r = train(c, echo=False)
+        return {"row": name, "trainer": "a3c", "fps": r["fps_steady"], "fps_wall": r["fps"],
+                "frames": r["frames"], "wall_s": time.perf_counter() - t,
+                "workers": cfg.workers, "hidden": kw.get("hidden_dim", 128)}  # fmt: skip
+
+    rows = [batched("quick", cfg.frames), batched("quick, amp off", cfg.frames, amp="off")]
+    # A short GAL+TVD run is the frozen teacher of the PR row (its quality does not matter here).
+    teacher = tmp / "teacher"
+    train(preset("quick", data=data, variant="gal_tvd", out=teacher, total_frames=512,
+                 device=cfg.device, **quiet), echo=False)  # fmt: skip
+    rows.append(batched("quick, PR stage 2", cfg.frames, teacher=teacher))
+    paper = dict(hidden_dim=512, state_dim=512)
+    rows.append(batched("paper size (512)", cfg.frames, **paper))
+    if not cfg.skip_a3c:
+        rows.append(a3c("a3c, quick size"))
+        rows.append(a3c("a3c, paper size (512)", **paper))
+    ref = {r["hidden"]: r["fps"] for r in rows if r["trainer"] == "a3c"}
+    for r in rows:
+        if r["trainer"] == "batched" and r["hidden"] in ref:
+            r["x_a3c"] = r["fps"] / ref[r["hidden"]]
+    return rows
 
 
 def main(argv: list[str] | None = None) -> int:
     cfg = tyro.cli(BenchConfig, args=argv, description=__doc__)
-    res = run(cfg)
+    if cfg.device.startswith("cuda"):
+        import torch
+
+        if not torch.cuda.is_available():
+            print("bench_train: --device cuda but no CUDA device is visible; skipped")
+            return 0
+    rows = run(cfg)
     from rich.console import Console
     from rich.table import Table
 
-    t = Table(title=f"training frames/s ({cfg.variant}, {cfg.frames} frames each, CPU)")
-    for c in ("trainer", "setting", "frames/s", "wall (s)"):
+    t = Table(title=f"training frames/s (cogr_tvd, {cfg.device}; A3C on CPU)")
+    for c in ("row", "setting", "frames/s", "x A3C (same size)", "wall (s)"):
         t.add_column(c)
-    b, a = res["batched"], res["a3c"]
-    t.add_row(
-        "batched",
-        f"{b['num_envs']} envs, {b['threads']} threads",
-        f"{b['fps']:.0f}",
-        f"{b['wall_s']:.1f}",
-    )
-    t.add_row("a3c", f"{a['workers']} workers x 1 thread", f"{a['fps']:.0f} (wall {a['fps_wall']:.0f})",
-              f"{a['wall_s']:.1f}")  # fmt: skip
+    for r in rows:
+        if r["trainer"] == "batched":
+            setting = f"{r['num_envs']} envs, {r['threads']} thread(s), amp {r['amp']}, H {r['hidden']}"
+        else:
+            setting = f"{r['workers']} workers x 1 thread, H {r['hidden']}"
+        x = f"{r['x_a3c']:.1f}" if "x_a3c" in r else "-"
+        t.add_row(r["row"], setting, f"{r['fps']:,.0f}", x, f"{r['wall_s']:.1f}")
     Console().print(t)
     cfg.out.parent.mkdir(parents=True, exist_ok=True)
     cfg.out.write_text(
-        json.dumps({"config": {k: str(v) for k, v in vars(cfg).items()}, "results": res}, indent=1)
+        json.dumps({"config": {k: str(v) for k, v in vars(cfg).items()}, "results": rows}, indent=1)
     )
     print(f"wrote {cfg.out}")
     return 0

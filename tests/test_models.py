@@ -341,7 +341,8 @@ def test_variant_structure_and_parameters_are_separate() -> None:
         a = make_agent(v)
         kinds[v] = (type(a.graph).__name__, type(a.fusion).__name__)
     assert kinds == {
-        "baseline": ("GAL", "ConcatFusion"),
+        "baseline": ("DetectionSlots", "DetectionConcatFusion"),
+        "gal_concat": ("GAL", "ConcatFusion"),
         "cogr": ("COGR", "ConcatFusion"),
         "cogr_tvd": ("COGR", "TVDFusion"),
         "gal_tvd": ("GAL", "TVDFusion"),
@@ -441,3 +442,50 @@ def test_stored_configs_without_state_norm_load_as_built_without_it() -> None:
     assert stored["state_norm"] is True
     del stored["state_norm"]  # a checkpoint written before the field existed
     assert ModelConfig.from_dict(stored).state_norm is False
+
+
+def test_baseline_is_the_lineage_detection_fc_without_graph_attention() -> None:
+    """Table I row 1 (DOA / VTNet lineage): per-slot FC 263 -> 49, image channels, no attention."""
+    from cogrnav.models.fusion import LINEAGE_SLOT_DIM, DetectionConcatFusion, DetectionSlots
+    from cogrnav.models.graph import GraphAttentionLayer, GraphReasoner
+    from cogrnav.models.tvd import TransformerVisualDecoder
+
+    agent = make_agent("baseline", state_dim=96)
+    kinds = {type(m) for m in agent.modules()}
+    assert not kinds & {GraphReasoner, GAL, COGR, GraphAttentionLayer, TransformerVisualDecoder}
+    assert not any(isinstance(m, torch.nn.MultiheadAttention) for m in agent.modules())
+    assert isinstance(agent.graph, DetectionSlots) and agent.graph.in_dim == LINEAGE_SLOT_DIM
+    assert tuple(agent.graph.fc.weight.shape) == (49, LINEAGE_SLOT_DIM)
+    assert isinstance(agent.fusion, DetectionConcatFusion)
+    assert tuple(agent.fusion.pointwise.weight.shape) == (64, 64 + C, 1, 1)
+    assert tuple(agent.fusion.linear.weight.shape) == (96, 7 * 7 * 64)
+
+    obs = random_obs(3)
+    slots, adjacency = agent.graph_features(obs)
+    assert slots.shape == (3, C, 49) and adjacency.shape == (3, C, C)
+    assert torch.equal(adjacency, torch.zeros_like(adjacency))  # no edges, no message passing
+    empty = obs["det_mask"] == 0
+    assert empty.any() and slots[empty].abs().sum() == 0
+    assert agent.state(obs).shape == (3, 96)
+    logits, value, (h, c) = agent(obs, agent.initial_state(3))
+    assert logits.shape == (3, 6) and value.shape == (3,) and h.shape == (3, 512)
+
+    # A slot depends only on its own detection: changing another slot leaves it unchanged.
+    other = dict(obs)
+    other["det_features"] = obs["det_features"].clone()
+    valid = obs["det_mask"][0].nonzero().flatten()
+    i, j = int(valid[0]), int(valid[1])
+    other["det_features"][0, j] += 1.0
+    s2, _ = agent.graph_features(other)
+    torch.testing.assert_close(s2[0, i], slots[0, i])
+    assert not torch.allclose(s2[0, j], slots[0, j])
+    # GloVe is not an input of the lineage baseline.
+    a2 = make_agent("baseline", state_dim=96)
+    a2.load_state_dict({**agent.state_dict(), "glove": torch.randn(C, G)})
+    torch.testing.assert_close(a2.graph_features(obs)[0], slots)
+
+
+def test_old_baseline_configs_load_as_gal_concat() -> None:
+    old = {k: v for k, v in ModelConfig.preset("baseline").to_dict().items() if k != "schema"}
+    assert ModelConfig.from_dict(old).variant == "gal_concat"  # stored before issue 11
+    assert ModelConfig.from_dict(ModelConfig.preset("baseline").to_dict()).variant == "baseline"

@@ -62,7 +62,7 @@ def test_tables_rows_seeds_and_csv() -> None:
         result("cogr_tvd", True, 0, 0.20, family="robothor"),
     ]
     random = {"ithor": summary(0.03, 0.01, 0.0, 0.0)}
-    t1, t2, t3, t4 = build_tables(results, random)
+    t1, t2, t3, t4 = build_tables(results, random, ci="t")
     assert "(prior: llama)" in build_tables(results, random, prior="llama")[0].title
     md = t1.markdown()
     lines = {
@@ -101,3 +101,34 @@ def test_replay_path_and_curves(tmp_path: Path) -> None:
     rows = [{"frames": f, "sr": f / 1000, "spl": f / 2000} for f in range(0, 1000, 100)]
     p = learning_curves([("a", rows), ("b", rows[:3])], tmp_path / "c.png", title="t")
     assert p.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_stratified_bootstrap() -> None:
+    from cogrnav.evaluate.report import stratified_bootstrap
+
+    # One seed whose episodes are all successes: nothing varies, the interval is that point.
+    assert stratified_bootstrap([{"Kitchen": [100.0] * 20}]) == (100.0, 100.0)
+    assert stratified_bootstrap([55.0]) is None  # one seed, no episodes: no interval
+    # Half successes in 200 episodes: the interval brackets 50 and is about +-7 wide.
+    lo, hi = stratified_bootstrap([{"Kitchen": [0.0, 100.0] * 50, "Bathroom": [100.0, 0.0] * 50}])
+    assert 40 < lo < 50 < hi < 60 and 8 < hi - lo < 20
+    # Stratified: room types keep their counts, so a room-type difference adds no variance.
+    lo2, hi2 = stratified_bootstrap([{"Kitchen": [0.0] * 100, "Bathroom": [100.0] * 100}])
+    assert lo2 == hi2 == 50.0
+    # Seeds are resampled too: two seeds far apart give a wide interval around their mean.
+    lo3, hi3 = stratified_bootstrap([{"K": [20.0] * 50}, {"K": [80.0] * 50}])
+    assert lo3 == 20.0 and hi3 == 80.0
+
+
+def test_bootstrap_cells_and_note() -> None:
+    results = [result("cogr_tvd", True, 0, 0.50), result("cogr_tvd", True, 1, 0.70)]
+    t1 = build_tables(results, {})[0]
+    md = t1.markdown()
+    row4 = next(ln for ln in md.splitlines() if ln.startswith("| 4 "))
+    assert "60.00 [50.00, 70.00]" in row4 and "±" not in row4
+    assert "stratified bootstrap" in md
+    t1t = build_tables(results, {}, ci="t")[0]
+    assert "t-interval" in t1t.markdown() and "±" in t1t.markdown()
+    head, *rows = t1.csv().splitlines()
+    assert head.split(",")[-8:][:2] == ["sr_all_boot_lo", "sr_all_boot_hi"]
+    assert [float(x) for x in rows[0].split(",")[-8:-6]] == [50.0, 70.0]

@@ -24,9 +24,9 @@ def test_replay_follows_the_graph(smoke_root: Path) -> None:
 
 
 def test_show_map_and_strip(smoke_root: Path, tmp_path: Path) -> None:
-    sc = OfflineDataset(smoke_root).scene("FloorPlan422")
+    sc = OfflineDataset(smoke_root).scene("FloorPlan426")
     ep = {
-        "scene": "FloorPlan422",
+        "scene": "FloorPlan426",
         "target": "Sink",
         "start": sc.keys[3],
         "actions": [1, 1, 0, 2, 0, 5],

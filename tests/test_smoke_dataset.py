@@ -49,7 +49,7 @@ def test_every_target_in_a_scene_is_reachable_and_visible(smoke_root: Path) -> N
 
 
 def test_graph_matches_reachable_grid(smoke_root: Path) -> None:
-    for name in ("FloorPlan1", "FloorPlan422"):
+    for name in ("FloorPlan1", "FloorPlan426"):
         graph = json.loads((smoke_root / name / "graph.json").read_text())
         grid = json.loads((smoke_root / name / "grid.json").read_text())
         assert len(graph["nodes"]) == len(grid) * 8 * 2
@@ -96,9 +96,9 @@ def test_killed_bake_resumes(smoke_root: Path, tmp_path: Path, monkeypatch: Any)
 
     root = tmp_path / "data"
     shutil.copytree(smoke_root, root)
-    # Simulate a bake killed in the middle of FloorPlan422's world stage: no marker, junk file.
-    (root / "FloorPlan422" / ".stages" / "world.done").unlink()
-    (root / "FloorPlan422" / "graph.json").write_text("{half a file")
+    # Simulate a bake killed in the middle of FloorPlan426's world stage: no marker, junk file.
+    (root / "FloorPlan426" / ".stages" / "world.done").unlink()
+    (root / "FloorPlan426" / "graph.json").write_text("{half a file")
     done_before = (root / "FloorPlan1" / ".stages" / "world.done").read_text()
     calls: list[str] = []
     real = synthetic.bake_world_scene
@@ -113,9 +113,9 @@ def test_killed_bake_resumes(smoke_root: Path, tmp_path: Path, monkeypatch: Any)
             out=root, preset="smoke", progress=False, workers=1, perception=False, episodes=False
         )
     )
-    assert calls == ["FloorPlan422"]
+    assert calls == ["FloorPlan426"]
     assert (root / "FloorPlan1" / ".stages" / "world.done").read_text() == done_before
-    validate(root, scenes=["FloorPlan422"], require=("world",))
+    validate(root, scenes=["FloorPlan426"], require=("world",))
 
 
 def test_crash_inside_a_stage_leaves_no_done_marker(tmp_path: Path, monkeypatch: Any) -> None:

@@ -38,7 +38,11 @@ def _same(a: dict[str, torch.Tensor], b: dict[str, torch.Tensor]) -> bool:
 
 def _metric_rows(run: Path) -> list[dict[str, Any]]:
     rows = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines() if x.strip()]
-    return [{k: v for k, v in r.items() if k not in ("fps", "time")} for r in rows]
+    # Wall-clock columns (fps, time, the per-phase time/* seconds) differ between any two runs.
+    return [
+        {k: v for k, v in r.items() if k not in ("fps", "time") and not k.startswith("time/")}
+        for r in rows
+    ]
 
 
 def test_tiny_batched_run_end_to_end(data: tuple[Path, Path], tmp_path: Path) -> None:

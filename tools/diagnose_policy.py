@@ -32,6 +32,7 @@ from cogrnav.envs.objectnav import as_dataset
 from cogrnav.envs.vector import BatchedObjectNav
 from cogrnav.evaluate.agents import OracleAgent
 from cogrnav.evaluate.runner import evaluate
+from cogrnav.evaluate.select import episode_subset
 from cogrnav.models.agent import Agent
 from cogrnav.train.policy import load_agent, load_policy, obs_to_torch
 
@@ -112,7 +113,7 @@ def run_mode(
 def greedy_vs_sampled(
     checkpoint: Path, data: Path, split: str, episodes: int, seed: int = 0
 ) -> dict[str, dict[str, object]]:
-    eps = load_episode_list(data, split)[:episodes]
+    eps = episode_subset(load_episode_list(data, split), episodes)  # balanced over room types
     return {m: run_mode(checkpoint, data, split, eps, m, seed) for m in ("greedy", "sampled")}
 
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
+from typing import Literal, get_args
 
 ITHOR_TARGETS: tuple[str, ...] = (
     "AlarmClock", "Book", "Bowl", "CellPhone", "Chair", "CoffeeMachine", "DeskLamp",
@@ -64,13 +65,33 @@ def ithor_scene_names(room_type: str) -> list[str]:
     return [f"FloorPlan{off + i}" for i in range(1, 31)]
 
 
-def ithor_split_of(index: int) -> str:
-    """Split of the i-th (1..30) scene of a room type: 1-20 train, odd 21-29 val, even test."""
+SplitScheme = Literal["contiguous", "odd_even"]
+"""How scenes 21-30 of each AI2-Thor room type divide into val and test (1-20 always train):
+
+* ``contiguous`` (default) -- 21-25 val, 26-30 test: the paper's "20 for training, 5 for
+  validation, and 5 for testing" as contiguous blocks. The lineage's code (SAVN's
+  ``--val_scenes "[21-30]"``, ECCV-VN / HOZ / VTNet / DOA ``loading_scene_list``) evaluates on
+  scenes 21-30 as one pool and takes the val/test division from its released episode pickles
+  (``test_val_split/{room}_{val|test}*.pkl``), not from code; see docs/paper-mapping.md.
+* ``odd_even`` -- odd 21-29 val, even 22-30 test (this project's split before issue 11).
+"""
+
+SPLIT_SCHEMES: tuple[str, ...] = get_args(SplitScheme)
+DEFAULT_SPLIT_SCHEME: SplitScheme = "contiguous"
+
+
+def ithor_split_of(index: int, scheme: str = DEFAULT_SPLIT_SCHEME) -> str:
+    """Split of the i-th (1..30) scene of a room type under ``scheme`` (:data:`SplitScheme`):
+    1-20 train; ``contiguous``: 21-25 val, 26-30 test; ``odd_even``: odd 21-29 val, even test."""
     if not 1 <= index <= 30:
         raise ValueError(f"scene index {index} outside 1..30")
+    if scheme not in SPLIT_SCHEMES:
+        raise ValueError(f"unknown split scheme {scheme!r}; choose one of {SPLIT_SCHEMES}")
     if index <= 20:
         return "train"
-    return "val" if index % 2 == 1 else "test"
+    if scheme == "odd_even":
+        return "val" if index % 2 == 1 else "test"
+    return "val" if index <= 25 else "test"
 
 
 def ithor_room_of(scene_name: str) -> tuple[str, int]:

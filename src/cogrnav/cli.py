@@ -1,7 +1,8 @@
 """``cogrnav <verb>``: one entry point; each verb lives with the stage it drives.
 
 Verbs are imported lazily so that ``cogrnav --help`` is instant and a broken optional stage
-cannot take the others down.
+cannot take the others down. Every verb shares one exit-code scheme (:mod:`cogrnav.errors`):
+0 success, 1 data error, 2 usage error, 3 training diverged.
 """
 
 from __future__ import annotations
@@ -60,7 +61,41 @@ def main(argv: list[str] | None = None) -> int:
             )
             return 2
         raise
-    rc = getattr(mod, func_name)(rest)
+    return _run_verb(verb, getattr(mod, func_name), rest)
+
+
+def _run_verb(verb: str, func: object, rest: list[str]) -> int:
+    """Run a verb with the one exit-code scheme (:mod:`cogrnav.errors`): a message, never a
+    traceback, for usage (2) and data (1) errors; other exceptions are bugs and propagate."""
+    from cogrnav.errors import (
+        EXIT_DATA,
+        EXIT_DIVERGED,
+        EXIT_USAGE,
+        DataError,
+        DatasetError,
+        UsageError,
+        message_of,
+    )
+
+    try:
+        rc = func(rest)  # type: ignore[operator]
+    except SystemExit as e:
+        if e.code is None or isinstance(e.code, int):
+            return int(e.code or 0)
+        print(e.code, file=sys.stderr)  # a verb's `raise SystemExit("message")`: a data error
+        return EXIT_DATA
+    except Exception as e:
+        common = sys.modules.get("cogrnav.train.common")  # loaded iff training ran
+        if isinstance(e, UsageError):
+            code = EXIT_USAGE
+        elif common is not None and isinstance(e, common.TrainingDiverged):
+            code = EXIT_DIVERGED
+        elif isinstance(e, DatasetError | DataError | OSError):
+            code = EXIT_DATA
+        else:
+            raise
+        print(f"cogrnav {verb}: error: {message_of(e)}", file=sys.stderr)
+        return code
     return int(rc or 0)
 
 

@@ -56,6 +56,12 @@ class RunConfig:
     """Use an already baked dataset instead of baking the preset's."""
     shift: str | None = None
     """Placement shift of the TEST scenes (cogrnav.scenes.SHIFTS), e.g. fig1."""
+    split_scheme: Literal["contiguous", "odd_even"] = "contiguous"
+    """AI2-Thor val/test scenes: contiguous 21-25 val / 26-30 test (default) or odd/even (the
+    split before issue 11; pass it to continue a dataset baked then)."""
+    glove_file: Path | None = None
+    """GloVe file for the node features (e.g. glove.6B.300d.txt; needed by `--preset paper`,
+    whose model uses the paper's 300-d vectors). None: the bundled 50-d vectors."""
     progress: bool = True
     """Progress bars."""
 
@@ -101,6 +107,7 @@ def run(cfg: RunConfig) -> Path:
                 preset=cfg.preset,
                 family=cfg.family,
                 shift=cfg.shift,
+                split_scheme=cfg.split_scheme,
                 progress=cfg.progress,
             )
         )
@@ -138,6 +145,10 @@ def run(cfg: RunConfig) -> Path:
         if cfg.total_frames:
             over["total_frames"] = cfg.total_frames
         tcfg = train_preset(cfg.preset, **over)
+        if cfg.glove_file is not None:
+            tcfg = dataclasses.replace(
+                tcfg, model=dataclasses.replace(tcfg.model, glove_file=str(cfg.glove_file))
+            )
         if what == "pr":
             if read_run_info(run_dir / "stage2").get("status") == "done":
                 continue

@@ -4,6 +4,9 @@ cogrnav commonsense [build] --source {llm,embedding,scenes,uniform} --family {it
                     --out FILE [--cache FILE] [--llm-base-url URL --llm-model NAME ...]
 cogrnav commonsense show FILE [--out PNG]
 cogrnav commonsense compare A B
+
+Passing an LLM option (--llm-base-url, --llm-model) without --source builds the LLM prior
+(--source llm is implied); with another explicit --source it is an error, never ignored.
 """
 
 from __future__ import annotations
@@ -30,7 +33,8 @@ class BuildCfg:
     source: Literal["llm", "embedding", "scenes", "uniform"] = "embedding"
     """llm = an OpenAI-compatible endpoint (the paper's method); embedding = offline WEAK STAND-IN
     (all-MiniLM-L6-v2 similarity, not an LLM); scenes = visual co-occurrence of the training
-    scenes (--data); uniform = all zeros (ablation)."""
+    scenes (--data); uniform = all zeros (ablation). Left unset with --llm-base-url or
+    --llm-model given, it is llm; another explicit source with LLM options is an error."""
     family: Literal["ithor", "robothor"] = "ithor"
     """Which targets and categories: ithor = 22 x 22, robothor = 12 targets x 22 categories."""
     cache: Path | None = None
@@ -231,6 +235,30 @@ def _compare(cfg: CompareCfg) -> int:
 
 
 _SUB: dict[str, Callable[..., Any]] = {"build": BuildCfg, "show": ShowCfg, "compare": CompareCfg}
+LLM_FLAGS = ("--llm-base-url", "--llm-model")
+
+
+def _given(argv: list[str], flag: str) -> bool:
+    return any(a == flag or a.startswith(flag + "=") for a in argv)
+
+
+def resolve_source(cfg: BuildCfg, argv: list[str]) -> BuildCfg:
+    """Never silently ignore LLM options: they imply ``--source llm`` when no source was given,
+    and conflict with any other explicit ``--source`` (:class:`~cogrnav.errors.UsageError`)."""
+    import dataclasses
+
+    from cogrnav.errors import UsageError
+
+    llm = [f for f in LLM_FLAGS if _given(argv, f)]
+    if not llm or cfg.source == "llm":
+        return cfg
+    if _given(argv, "--source"):
+        raise UsageError(
+            f"{' and '.join(llm)} only apply to --source llm, but --source {cfg.source} was given; "
+            f"pass --source llm to build the LLM prior, or drop {' '.join(llm)}"
+        )
+    print(f"cogrnav commonsense: {' and '.join(llm)} given: building the LLM prior (--source llm)")
+    return dataclasses.replace(cfg, source="llm")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -243,9 +271,15 @@ def main(argv: list[str] | None = None) -> int:
     )
     from cogrnav.commonsense.llm import LLMQueryError
     from cogrnav.commonsense.scenes import ScenesPriorError
+    from cogrnav.errors import EXIT_USAGE, UsageError
 
     try:
         if isinstance(cfg, BuildCfg):
+            try:
+                cfg = resolve_source(cfg, argv)
+            except UsageError as e:
+                print(f"cogrnav commonsense: error: {e}", file=sys.stderr)
+                return EXIT_USAGE
             return _build(cfg)
         if isinstance(cfg, ShowCfg):
             return _show(cfg)

@@ -7,7 +7,7 @@ by construction for the rules, and the tests check it for the bookkeeping around
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from gymnasium import spaces
@@ -48,6 +48,11 @@ class EnvConfig:
     float32_cache: bool = False
     """keep per-scene features as float32 in RAM: observation gathering skips the float16 ->
     float32 conversion (about 2x faster) at twice the memory (~100 KB per viewpoint)"""
+    observations: Literal["full", "indices"] = "full"
+    """batched env only. ``full``: every step returns the feature arrays (the contract of
+    docs/contracts.md). ``indices``: it returns the global view index ``view`` (B,) instead, and
+    the features stay resident in a :class:`cogrnav.envs.features.FeatureStore` that the model's
+    input stage gathers from (no per-step copies; what the trainers and the evaluator use)"""
 
     def max_steps_for(self, room_type: str) -> int:
         return int(self.max_steps_per_room.get(room_type, self.max_steps))
@@ -112,6 +117,19 @@ def observation_space(family: Family) -> spaces.Dict:
             "det_boxes": spaces.Box(0.0, 1.0, (C, 4), f32),
             "det_scores": spaces.Box(0.0, 1.0, (C,), f32),
             "det_mask": spaces.Box(0.0, 1.0, (C,), f32),
+            "target": spaces.Discrete(T),
+            "target_category": spaces.Discrete(C),
+            "prev_action": spaces.Discrete(NUM_ACTIONS + 1),
+        }
+    )
+
+
+def index_observation_space(family: Family, num_views: int) -> spaces.Dict:
+    """Single-env observation space of ``observations="indices"`` (the view replaces features)."""
+    C, T = len(family.categories), len(family.targets)
+    return spaces.Dict(
+        {
+            "view": spaces.Discrete(max(num_views, 1)),
             "target": spaces.Discrete(T),
             "target_category": spaces.Discrete(C),
             "prev_action": spaces.Discrete(NUM_ACTIONS + 1),

@@ -18,9 +18,15 @@ every finishing slot takes the next unstarted episode until the list is exhauste
 inactive (its actions are ignored, reward 0, never terminated). ``done`` is True when every
 episode of the list has finished.
 
-Memory: each scene's features are read on first use and then kept for the env's lifetime
-(~50 KB per viewpoint for the float16 ResNet map + ~12 KB for the 22 detection slots; twice the
-map with ``EnvConfig.float32_cache``). Restrict ``EnvConfig.scenes`` to bound it.
+Observations: ``EnvConfig.observations="full"`` returns the feature arrays every step (the
+contract); ``"indices"`` returns the global view index ``view`` instead and the features stay
+resident in a :class:`cogrnav.envs.features.FeatureStore` (``FeatureStore.for_env(env)``) that
+the model's input stage gathers from -- the trainers' and the evaluator's path.
+
+Memory (``full``): each scene's features are read on first use and then kept for the env's
+lifetime (~50 KB per viewpoint for the float16 ResNet map + ~12 KB for the 22 detection slots;
+twice the map with ``EnvConfig.float32_cache``). Restrict ``EnvConfig.scenes`` to bound it. In
+``indices`` mode the env itself reads no feature file.
 """
 
 from __future__ import annotations
@@ -41,6 +47,7 @@ from cogrnav.envs.core import (
     empty_obs,
     episode_record,
     fill_features,
+    index_observation_space,
     observation_space,
     step_rewards,
 )
@@ -101,7 +108,16 @@ class BatchedObjectNav(VectorEnv):  # type: ignore[type-arg]
             [self.family.category_index(t) for t in self.family.targets], dtype=np.int64
         )  # (T,)
 
-        self.single_observation_space = observation_space(self.family)
+        self.indices = self.config.observations == "indices"
+        if self.config.observations not in ("full", "indices"):
+            raise ValueError(
+                f"EnvConfig.observations={self.config.observations!r}: use 'full' or 'indices'"
+            )
+        self.single_observation_space = (
+            index_observation_space(self.family, int(sizes.sum()))
+            if self.indices
+            else observation_space(self.family)
+        )
         self.single_action_space = spaces.Discrete(NUM_ACTIONS)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
@@ -165,6 +181,14 @@ class BatchedObjectNav(VectorEnv):  # type: ignore[type-arg]
         )  # fmt: skip
 
     def _obs(self) -> dict[str, np.ndarray]:
+        if self.indices:
+            # Features stay resident (cogrnav.envs.features); inactive slots point at view 0.
+            return {
+                "view": np.where(self.active, self.offsets[self.sid] + self.view, 0),
+                "target": self.target.copy(),
+                "target_category": self.target_category[self.target],
+                "prev_action": self.prev_action.copy(),
+            }
         obs = empty_obs(self.family, self.num_envs)
         for s in np.unique(self.sid[self.active]):
             rows = np.flatnonzero(self.active & (self.sid == s))
@@ -173,6 +197,10 @@ class BatchedObjectNav(VectorEnv):  # type: ignore[type-arg]
         obs["target_category"][:] = self.target_category[self.target]
         obs["prev_action"][:] = self.prev_action
         return obs
+
+    def observe(self) -> dict[str, np.ndarray]:
+        """The observation of the current state (what the last ``reset`` / ``step`` returned)."""
+        return self._obs()
 
     @property
     def done(self) -> bool:

@@ -27,6 +27,8 @@ class Policy(Protocol):
 class RandomAgent:
     """Uniform over the 6 actions (including Done), seeded: the paper's "Random" row."""
 
+    observations = "indices"  # reads no feature: the evaluator need not gather any
+
     def __init__(self, seed: int = 0, num_actions: int = NUM_ACTIONS) -> None:
         self.rng = np.random.default_rng(seed)
         self.num_actions = num_actions
@@ -42,6 +44,8 @@ class OracleAgent:
     Needs the env's state, so the runner calls :meth:`bind` with the batched env. Ties between
     equally short moves break toward the lowest action index (deterministic).
     """
+
+    observations = "indices"  # reads the simulator state, no feature
 
     def __init__(self) -> None:
         self.env: BatchedObjectNav | None = None

@@ -2,6 +2,9 @@
 
 cogrnav eval --agent oracle --data data/smoke --split test --episodes-out runs/oracle.jsonl
 cogrnav eval --agent checkpoint --checkpoint runs/cogr/best.pt --data data/quick
+
+Exit codes: 0 done, 1 data error (dataset, checkpoint, no episodes), 2 usage error (a bad or
+conflicting flag, e.g. --checkpoint with --agent random).
 """
 
 from __future__ import annotations
@@ -13,8 +16,10 @@ from typing import Any, Literal
 
 import tyro
 
+from cogrnav.device import resolve_device
 from cogrnav.envs.core import EnvConfig
 from cogrnav.envs.episodes import episode_path, load_episode_list, make_episode_list
+from cogrnav.errors import EXIT_DATA, EXIT_USAGE, UsageError, check_range, message_of
 from cogrnav.evaluate.agents import OracleAgent, Policy, RandomAgent
 from cogrnav.evaluate.metrics import print_summary, summarize, write_records
 from cogrnav.evaluate.runner import evaluate
@@ -37,7 +42,8 @@ class EvalConfig:
     checkpoint: Path | None = None
     """checkpoint file for --agent checkpoint"""
     max_episodes: int | None = None
-    """evaluate only the first N episodes of the list"""
+    """evaluate only N episodes of the list, balanced across room types and scenes (not the first
+    N, which in a list ordered by room type would all be kitchens)"""
     seed: int = 0
     """seed of the random agent and of the episode list when ROOT/episodes/{split}.jsonl is absent"""
     num_envs: int = 32
@@ -45,9 +51,24 @@ class EvalConfig:
     max_steps: int | None = None
     """override the episode cap (default 100, 200 LivingRoom, 500 apartments)"""
     device: str = "cpu"
-    """torch device of the checkpoint policy"""
+    """torch device of the checkpoint policy: auto (CUDA when available), cpu, cuda, cuda:N"""
     progress: bool = True
     """show a progress bar"""
+
+    def validate(self) -> None:
+        """Range-check counts and reject conflicting flags (:class:`~cogrnav.errors.UsageError`)."""
+        check_range("--num-envs", self.num_envs, none_ok=False)
+        check_range("--max-episodes", self.max_episodes)
+        check_range("--max-steps", self.max_steps)
+        if self.agent != "checkpoint" and self.checkpoint is not None:
+            raise UsageError(
+                f"--checkpoint is only used by --agent checkpoint; --agent {self.agent} would "
+                f"ignore it (drop --checkpoint, or pass --agent checkpoint)"
+            )
+        if self.agent == "checkpoint" and self.checkpoint is None:
+            raise UsageError(
+                "--agent checkpoint needs --checkpoint PATH (a .pt file or run folder)"
+            )
 
 
 def load_checkpoint_policy(path: Path, device: str) -> Policy:
@@ -60,7 +81,9 @@ def load_checkpoint_policy(path: Path, device: str) -> Policy:
             f"available in this build ({e}). Use --agent random or --agent oracle."
         ) from None
     try:
-        policy: Policy = load_policy(path, device)
+        policy: Policy = load_policy(path, resolve_device(device))
+    except UsageError:
+        raise
     except (OSError, ValueError, KeyError) as e:
         raise SystemExit(f"cogrnav eval: cannot load checkpoint {path}: {e}") from None
     return policy
@@ -69,28 +92,43 @@ def load_checkpoint_policy(path: Path, device: str) -> Policy:
 def main(argv: list[str] | None = None) -> int:
     cfg = tyro.cli(EvalConfig, args=argv)
     try:
+        cfg.validate()
+        resolve_device(cfg.device)
+    except UsageError as e:
+        print(f"cogrnav eval: error: {e}", file=sys.stderr)
+        return EXIT_USAGE
+    try:
         ds = OfflineDataset(cfg.data)
         if episode_path(ds.root, cfg.split).exists():
             episodes = load_episode_list(ds.root, cfg.split)
         else:
             episodes = make_episode_list(ds, cfg.split, seed=cfg.seed)
-    except DatasetError as e:
-        print(f"cogrnav eval: {e}", file=sys.stderr)
-        return 1
-    if cfg.max_episodes is not None:
-        episodes = episodes[: cfg.max_episodes]
+    except (DatasetError, OSError) as e:
+        print(f"cogrnav eval: error: {message_of(e)}", file=sys.stderr)
+        return EXIT_DATA
+    if cfg.max_episodes is not None:  # balanced over room types and scenes, not the first N
+        from cogrnav.evaluate.select import episode_subset
+
+        episodes = episode_subset(episodes, cfg.max_episodes)
+    if not episodes:
+        print(
+            f"cogrnav eval: error: split {cfg.split!r} of {ds.root} has no episodes "
+            f"({len(ds.split(cfg.split))} scenes); check it with `cogrnav validate {ds.root}`",
+            file=sys.stderr,
+        )
+        return EXIT_DATA
     agent: Any
     if cfg.agent == "random":
         agent = RandomAgent(cfg.seed)
     elif cfg.agent == "oracle":
         agent = OracleAgent()
     else:
-        if cfg.checkpoint is None:
-            print("cogrnav eval: --agent checkpoint needs --checkpoint PATH", file=sys.stderr)
-            return 2
+        assert cfg.checkpoint is not None  # validate()
         if not cfg.checkpoint.exists():
-            print(f"cogrnav eval: checkpoint {cfg.checkpoint} does not exist", file=sys.stderr)
-            return 2
+            print(
+                f"cogrnav eval: error: checkpoint {cfg.checkpoint} does not exist", file=sys.stderr
+            )
+            return EXIT_DATA
         agent = load_checkpoint_policy(cfg.checkpoint, cfg.device)
     # Random and oracle ignore observations, so they run on datasets without feature files.
     needs_features = cfg.agent == "checkpoint"
@@ -100,9 +138,9 @@ def main(argv: list[str] | None = None) -> int:
             ds, cfg.split, agent, episodes=episodes, max_steps=cfg.max_steps,
             num_envs=cfg.num_envs, progress=cfg.progress, config=env_cfg,
         )  # fmt: skip
-    except DatasetError as e:
-        print(f"cogrnav eval: {e}", file=sys.stderr)
-        return 1
+    except (DatasetError, OSError) as e:
+        print(f"cogrnav eval: error: {message_of(e)}", file=sys.stderr)
+        return EXIT_DATA
     out = cfg.episodes_out or Path("runs") / f"eval-{cfg.agent}-{cfg.split}.jsonl"
     write_records(out, records)
     print_summary(

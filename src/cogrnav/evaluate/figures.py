@@ -43,10 +43,26 @@ def smooth(y: Sequence[float], k: int) -> np.ndarray:
     return out
 
 
+def _footnote(fig: Any, text: str, width: int = 150) -> None:
+    """Wrap ``text`` (the training aids) under the axes; leaves room for it."""
+    if not text:
+        return
+    import textwrap
+
+    lines = textwrap.wrap(text, width)
+    fig.text(0.01, 0.01, "\n".join(lines), fontsize=6.5, va="bottom", ha="left")
+    fig.subplots_adjust(bottom=min(0.5, 0.12 + 0.045 * len(lines)))
+
+
 def learning_curves(
-    series: Sequence[tuple[str, list[dict[str, Any]]]], out: Path, title: str = "", window: int = 5
+    series: Sequence[tuple[str, list[dict[str, Any]]]],
+    out: Path,
+    title: str = "",
+    window: int = 5,
+    footnote: str = "",
 ) -> Path:
-    """SR and SPL vs frames, one line per ``(label, metrics rows)``; writes ``out`` (PNG)."""
+    """SR and SPL vs frames, one line per ``(label, metrics rows)``; writes ``out`` (PNG).
+    ``footnote`` (the runs' training aids) is printed under the plots."""
     plt = _mpl()
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
     for label, rows in series:
@@ -65,6 +81,7 @@ def learning_curves(
     if title:
         fig.suptitle(title)
     fig.tight_layout()
+    _footnote(fig, footnote)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=120)
     plt.close(fig)
@@ -174,8 +191,10 @@ def trajectory_grid(
     records: Sequence[dict[str, Any]],
     out: Path,
     labels: Sequence[str] | None = None,
+    footnote: str = "",
 ) -> Path | None:
-    """Several episodes side by side (one panel each), like a row of Fig. 5."""
+    """Several episodes side by side (one panel each), like a row of Fig. 5; ``footnote`` (the
+    run's training aids) is printed under them."""
     plt = _mpl()
     recs = list(records)
     if not recs:
@@ -190,6 +209,7 @@ def trajectory_grid(
         plt.close(fig)
         return None
     fig.tight_layout()
+    _footnote(fig, footnote, width=60 * len(recs))
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=120)
     plt.close(fig)

@@ -3,7 +3,10 @@
 Every run folder knows what it is (``run.json``: variant, PR teacher, prior provenance, seed,
 family) and how it scored (``eval/summary.json`` from :mod:`cogrnav.evaluate.select`; runs
 without one are scored first unless ``--no-score-missing``). Runs that differ only by seed are
-one table row: the cell is the mean over seeds, with a 95 % t-interval when there are several.
+one table row: the cell is the mean over seeds with a 95 % interval, by default a stratified
+bootstrap over seeds and episodes (``--ci t``: the t-interval over seeds); both are in the CSV.
+Runs that did not finish (killed, interrupted, diverged, still running) are left out, each with a
+printed line. Every table and figure names the run's training aids (:mod:`cogrnav.train.aids`).
 
     cogrnav report runs/ --out report/
     cogrnav report runs/baseline runs/cogr runs/pr --out report/ --trajectories 4
@@ -27,7 +30,7 @@ import sys
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import tyro
 
@@ -62,6 +65,11 @@ class ReportConfig:
     """torch intra-op threads while scoring (None: torch default)."""
     progress: bool = False
     """Show evaluation progress bars."""
+    ci: Literal["bootstrap", "t"] = "bootstrap"
+    """Interval shown in the Markdown tables: ``bootstrap`` = 95 % percentile interval of a
+    stratified bootstrap (seeds resampled, then each seed's test episodes resampled within room
+    types; 2000 draws); ``t`` = mean ± 95 % t-interval half-width over seeds (needs >= 2 seeds).
+    The CSV has both."""
 
 
 @dataclass
@@ -79,12 +87,14 @@ class RunResult:
     test: dict[str, Any]  # metrics.summarize of the selected checkpoint on test
     test_file: Path | None
     best_checkpoint: str
+    aids: dict[str, Any] = field(default_factory=dict)  # run.json "aids" (cogrnav.train.aids)
 
 
 def model_name(variant: str, pr: bool) -> str:
     """The paper's row name of a variant (+PR when trained with a teacher)."""
     base = {
         "baseline": "Baseline",
+        "gal_concat": "GAL+concat",
         "cogr": "COGR",
         "cogr_tvd": "COGR+TVD",
         "gal_tvd": "GAL+TVD",
@@ -117,9 +127,36 @@ def find_runs(paths: Sequence[Path]) -> list[Path]:
     return sorted(dict.fromkeys(found))
 
 
+def unfinished_reason(info: dict[str, Any]) -> str | None:
+    """None for a run whose run.json says ``done``; otherwise why it is not in the tables."""
+    status = info.get("status")
+    if status == "done":
+        return None
+    if status == "running":
+        pid = info.get("pid")
+        alive = False
+        if isinstance(pid, int) and info.get("system", {}).get("hostname") in (None, _host()):
+            try:
+                import os
+
+                os.kill(pid, 0)
+                alive = True
+            except (OSError, ValueError):
+                alive = False
+        return "still running" if alive else "killed (run.json says running, no process)"
+    return str(status) if status else "no status in run.json"
+
+
+def _host() -> str:
+    import platform
+
+    return platform.node()
+
+
 def load_run(run: Path, cfg: ReportConfig) -> RunResult | None:
     """Read (scoring first if needed) one run; None when it has no checkpoint."""
     from cogrnav.evaluate.select import SelectConfig, select
+    from cogrnav.train.aids import aids_of_run
     from cogrnav.train.config import TrainConfig
 
     info = json.loads((run / "run.json").read_text())
@@ -148,6 +185,7 @@ def load_run(run: Path, cfg: ReportConfig) -> RunResult | None:
         test=summary["test"],
         test_file=run / summary["test_file"] if summary.get("test_file") else None,
         best_checkpoint=str(summary.get("best_checkpoint", "")),
+        aids=aids_of_run(run),
     )
 
 
@@ -169,28 +207,139 @@ def metric(summary: dict[str, Any], name: str, subset: str) -> float:
     return float(summary["overall"][subset][name])
 
 
+BOOTSTRAP_DRAWS = 2000
+
+
+def _episode_values(
+    records: Sequence[dict[str, Any]], name: str, subset: str
+) -> dict[str, list[float]]:
+    """room type -> per-episode values (``success`` or ``spl``) of the subset (ALL / L>=5)."""
+    from cogrnav.evaluate.metrics import L5, episode_spl
+
+    out: dict[str, list[float]] = {}
+    for r in records:
+        if subset == "l5" and int(r["optimal_length"]) < L5:
+            continue
+        if name == "sr":
+            v = float(bool(r["success"]))
+        elif "spl" in r:
+            v = float(r["spl"])
+        else:
+            v = episode_spl(bool(r["success"]), int(r["optimal_length"]), int(r["length"]))
+        out.setdefault(str(r.get("room_type", "?")), []).append(v)
+    return out
+
+
+def stratified_bootstrap(
+    per_seed: Sequence[dict[str, list[float]] | float],
+    draws: int = BOOTSTRAP_DRAWS,
+    seed: int = 0,
+) -> tuple[float, float] | None:
+    """95 % percentile interval of the mean over seeds of each seed's mean metric.
+
+    Two-stage, stratified (rliable-style): each draw resamples the seeds with replacement, and
+    within each drawn seed resamples its episodes with replacement inside each room type (so
+    every draw keeps the room-type counts). ``per_seed`` holds, per seed, ``room -> values`` or,
+    when its episodes are not available, the seed's mean (then only seeds are resampled). Returns
+    None when nothing can vary (one seed without episodes).
+    """
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    k = len(per_seed)
+    if k == 0:
+        return None
+    means = np.empty((draws, k))  # (B, seeds): each seed's bootstrapped mean
+    varies = k > 1
+    for j, item in enumerate(per_seed):
+        if isinstance(item, dict):
+            groups = [np.asarray(v, dtype=float) for v in item.values() if len(v)]
+            n = sum(len(g) for g in groups)
+            if n == 0:
+                means[:, j] = np.nan
+                continue
+            total = np.zeros(draws)
+            for g in groups:
+                idx = rng.integers(0, len(g), size=(draws, len(g)))
+                total += g[idx].sum(axis=1)
+            means[:, j] = total / n
+            varies = varies or n > 1
+        else:
+            means[:, j] = float(item)
+    if not varies:
+        return None
+    pick = rng.integers(0, k, size=(draws, k))  # resample the seeds
+    stat = np.nanmean(np.take_along_axis(means, pick, axis=1), axis=1)
+    stat = stat[np.isfinite(stat)]
+    if stat.size == 0:
+        return None
+    lo, hi = np.percentile(stat, [2.5, 97.5])
+    return float(lo), float(hi)
+
+
+_RECORDS: dict[Path, list[dict[str, Any]]] = {}
+
+
+def _records(r: RunResult) -> list[dict[str, Any]] | None:
+    from cogrnav.evaluate.metrics import read_records
+
+    if r.test_file is None or not Path(r.test_file).is_file():
+        return None
+    if r.test_file not in _RECORDS:
+        _RECORDS[r.test_file] = read_records(r.test_file)
+    return _RECORDS[r.test_file]
+
+
+CI_NOTES = {
+    "bootstrap": "[a, b] is the 95 % stratified bootstrap interval (seeds resampled, then each "
+    "seed's test episodes resampled within room types; 2000 draws)",
+    "t": "± is the 95 % t-interval half-width over seeds when there are ≥ 2 seeds",
+}
+
+
 @dataclass
 class Cell:
     """Aggregated metrics of one (row, family) over seeds."""
 
     n: int
-    values: dict[str, tuple[float, float | None]]  # "sr_all" -> (mean, ci) in %
+    values: dict[str, tuple[float, float | None]]  # "sr_all" -> (mean, t-interval half-width) in %
+    boot: dict[str, tuple[float, float] | None] = field(
+        default_factory=dict
+    )  # "sr_all" -> (lo, hi)
 
-    def text(self, name: str) -> str:
+    def text(self, name: str, ci: str = "t") -> str:
         def one(subset: str) -> str:
-            m, ci = self.values[f"{name}_{subset}"]
+            m, half = self.values[f"{name}_{subset}"]
             if m != m:
                 return "-"
-            return f"{m:.2f}" + (f"±{ci:.2f}" if ci is not None else "")
+            if ci == "bootstrap":
+                b = self.boot.get(f"{name}_{subset}")
+                return f"{m:.2f}" + (f" [{b[0]:.2f}, {b[1]:.2f}]" if b is not None else "")
+            return f"{m:.2f}" + (f"±{half:.2f}" if half is not None else "")
 
         return f"{one('all')}/{one('l5')}"
 
 
 def aggregate(results: Sequence[RunResult]) -> Cell:
     vals = {}
+    boot: dict[str, tuple[float, float] | None] = {}
     for name, subset in METRICS:
-        vals[f"{name}_{subset}"] = mean_ci([100.0 * metric(r.test, name, subset) for r in results])
-    return Cell(len(results), vals)
+        key = f"{name}_{subset}"
+        vals[key] = mean_ci([100.0 * metric(r.test, name, subset) for r in results])
+        per_seed: list[dict[str, list[float]] | float] = []
+        for r in results:
+            recs = _records(r)
+            if recs is not None:
+                per_seed.append(
+                    {
+                        k: [100.0 * v for v in vs]
+                        for k, vs in _episode_values(recs, name, subset).items()
+                    }
+                )
+            else:
+                per_seed.append(100.0 * metric(r.test, name, subset))
+        boot[key] = stratified_bootstrap(per_seed)
+    return Cell(len(results), vals, boot)
 
 
 @dataclass
@@ -201,6 +350,8 @@ class Table:
     title: str
     label_headers: list[str]
     rows: list[tuple[str, list[str], dict[str, Cell | None]]]
+    ci: str = "bootstrap"
+    footnote: str = ""  # the training aids of the runs in the table
 
     def families(self) -> list[str]:
         fams: list[str] = []
@@ -223,12 +374,20 @@ class Table:
             row = [rid, *labels]
             for f in fams:
                 c = cells.get(f)
-                row += [c.text("sr"), c.text("spl"), str(c.n)] if c else ["-/-", "-/-", "0"]
+                row += (
+                    [c.text("sr", self.ci), c.text("spl", self.ci), str(c.n)]
+                    if c
+                    else ["-/-", "-/-", "0"]
+                )
             lines.append("| " + " | ".join(row) + " |")
         lines.append("")
         lines.append(
-            "Mean over seeds; ± is the 95 % t-interval half-width when there are ≥ 2 seeds."
+            "Mean over the seeds that produced numbers (unfinished runs are left out); "
+            + CI_NOTES.get(self.ci, self.ci)
+            + "."
         )
+        if self.footnote:
+            lines += ["", self.footnote]
         return "\n".join(lines) + "\n"
 
     def csv(self) -> str:
@@ -236,7 +395,8 @@ class Table:
         w = csv.writer(buf)
         cols = [f"{n}_{s}" for n, s in METRICS]
         w.writerow(["table", "id", *[h.lower() for h in self.label_headers], "family", "seeds"]
-                   + [x for c in cols for x in (c, c + "_ci95")])  # fmt: skip
+                   + [x for c in cols for x in (c, c + "_ci95")]
+                   + [x for c in cols for x in (c + "_boot_lo", c + "_boot_hi")])  # fmt: skip
         for rid, labels, cells in self.rows:
             for f, c in cells.items():
                 if c is None:
@@ -245,6 +405,9 @@ class Table:
                 for col in cols:
                     m, ci = c.values[col]
                     vals += [f"{m:.4f}" if m == m else "", "" if ci is None else f"{ci:.4f}"]
+                for col in cols:
+                    b = c.boot.get(col)
+                    vals += ["", ""] if b is None else [f"{b[0]:.4f}", f"{b[1]:.4f}"]
                 w.writerow([self.key, rid, *labels, f, c.n, *vals])
         return buf.getvalue()
 
@@ -274,8 +437,17 @@ def primary_prior(results: Sequence[RunResult]) -> str | None:
     return sorted(counts, key=lambda k: (-counts[k], k))[0]
 
 
+def _footnote(results: Sequence[RunResult]) -> str:
+    from cogrnav.train.aids import aids_footnote
+
+    return aids_footnote([r.aids for r in results if r.aids])
+
+
 def build_tables(
-    results: Sequence[RunResult], random: dict[str, dict[str, Any]], prior: str | None = None
+    results: Sequence[RunResult],
+    random: dict[str, dict[str, Any]],
+    prior: str | None = None,
+    ci: str = "bootstrap",
 ) -> list[Table]:
     """Tables I-IV from the scored runs (``random``: family -> Random agent's test summary).
 
@@ -323,7 +495,14 @@ def build_tables(
         cells = _cells(results, fams, model=m)
         if any(c is not None for c in cells.values()):
             rows4.append(("I", [m if m != "COGR+TVD+PR" else "Ours (COGR+TVD+PR)"], cells))
+    for m in ("GAL+concat", "GAL+concat+PR"):  # not a paper row: the pre-issue-11 baseline
+        cells = _cells(results, fams, model=m)
+        if any(c is not None for c in cells.values()):
+            rows4.append(("I", [m], cells))
     t4 = Table("table4", "Table IV: the agents we have" + note, ["Method"], rows4)
+    for t, rs in ((t1, results), (t2, results), (t3, cs), (t4, results)):
+        t.ci = ci
+        t.footnote = _footnote(rs)
     return [t1, t2, t3, t4]
 
 
@@ -405,19 +584,41 @@ def write_report(cfg: ReportConfig) -> dict[str, Any]:
         raise FileNotFoundError(
             f"no run folders (run.json + config.json) under {[str(p) for p in cfg.runs]}"
         )
-    results = [r for r in (load_run(p, cfg) for p in runs) if r is not None]
+    left_out: list[tuple[Path, str]] = []
+    finished: list[Path] = []
+    for p in runs:
+        why = unfinished_reason(json.loads((p / "run.json").read_text()))
+        if why is None:
+            finished.append(p)
+        else:
+            left_out.append((p, why))
+            print(f"cogrnav report: left out {p}: {why}", file=sys.stderr)
+    results = []
+    for p in finished:
+        r = load_run(p, cfg)
+        if r is None:
+            left_out.append((p, "no checkpoint / no evaluation"))
+            print(f"cogrnav report: left out {p}: no checkpoint / no evaluation", file=sys.stderr)
+        else:
+            results.append(r)
     if not results:
-        raise FileNotFoundError(f"none of the {len(runs)} runs has a checkpoint to report")
+        raise FileNotFoundError(
+            f"none of the {len(runs)} runs is finished with a checkpoint to report"
+            + (f" (left out: {', '.join(f'{p} ({w})' for p, w in left_out)})" if left_out else "")
+        )
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     random = random_summaries(results, cfg) if cfg.random else {}
-    tables = build_tables(results, random, cfg.prior)
+    tables = build_tables(results, random, cfg.prior, ci=cfg.ci)
     md = [
         "# cogrnav report",
         "",
         f"{len(results)} run(s): " + ", ".join(f"`{r.path}`" for r in results),
         "",
     ]
+    if left_out:
+        md += ["**Left out (not finished):** "
+               + "; ".join(f"`{p}` ({w})" for p, w in left_out), ""]  # fmt: skip
     for t in tables:
         (out / f"{t.key}.md").write_text(t.markdown())
         (out / f"{t.key}.csv").write_text(t.csv())
@@ -432,8 +633,9 @@ def write_report(cfg: ReportConfig) -> dict[str, Any]:
         if cfg.curves:
             series = [(f"{r.model} [{r.prior}] s{r.seed}", read_metrics(r.path)) for r in fr]
             p = figures.learning_curves(
-                series, out / f"curves_{fam}.png", title=f"{title}: training curves"
-            )
+                series, out / f"curves_{fam}.png", title=f"{title}: training curves",
+                footnote=_footnote(fr),
+            )  # fmt: skip
             figs[f"curves_{fam}"] = p.name
         if cfg.trajectories > 0:
             pref = ["COGR+TVD+PR", "COGR+TVD", "COGR", "GAL+TVD", "Baseline"]
@@ -452,7 +654,8 @@ def write_report(cfg: ReportConfig) -> dict[str, Any]:
                 )
                 chosen = recs[: cfg.trajectories]
                 p2 = figures.trajectory_grid(best.data, chosen, out / f"trajectories_{fam}.png",
-                                             labels=[f"{best.model}: {r['target']} ({'ok' if r['success'] else 'fail'}, {r['length']}/{r['optimal_length']})" for r in chosen])  # fmt: skip
+                                             labels=[f"{best.model}: {r['target']} ({'ok' if r['success'] else 'fail'}, {r['length']}/{r['optimal_length']})" for r in chosen],
+                                             footnote=_footnote([best]))  # fmt: skip
                 if p2 is not None:
                     figs[f"trajectories_{fam}"] = p2.name
     if figs:
@@ -461,9 +664,11 @@ def write_report(cfg: ReportConfig) -> dict[str, Any]:
     report = {
         "runs": [
             {"path": str(r.path), "family": r.family, "model": r.model, "prior": r.prior, "seed": r.seed,
-             "best_checkpoint": r.best_checkpoint, "test": r.test}
+             "best_checkpoint": r.best_checkpoint, "test": r.test, "aids": r.aids}
             for r in results
         ],
+        "left_out": [{"path": str(p), "reason": w} for p, w in left_out],
+        "ci": cfg.ci,
         "random": random,
         "figures": figs,
     }  # fmt: skip

@@ -36,6 +36,8 @@ def evaluate(
     LivingRoom, 500 for apartments; ``EnvConfig.for_eval``). ``config`` replaces the whole env
     config (e.g. ``obs_features=False`` for datasets without features).
     """
+    if num_envs < 1:  # min(0, n) envs would never finish an episode
+        raise ValueError(f"evaluate: num_envs must be >= 1, got {num_envs}")
     ds = as_dataset(dataset)
     if episodes is None:
         if episode_path(ds.root, split).exists():
@@ -48,6 +50,9 @@ def evaluate(
     cfg = config or EnvConfig.for_eval(split)
     if max_steps is not None:
         cfg = dataclasses.replace(cfg, max_steps=int(max_steps), max_steps_per_room={})
+    if config is None and getattr(agent, "observations", "full") == "indices":
+        # The agent gathers resident features itself (or needs none): no per-step copies.
+        cfg = dataclasses.replace(cfg, observations="indices")
     env = BatchedObjectNav(ds, min(num_envs, len(episodes)), cfg, episodes=episodes)
     bind = getattr(agent, "bind", None)
     if callable(bind):

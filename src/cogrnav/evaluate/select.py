@@ -58,26 +58,40 @@ class SelectConfig:
     threads: int | None = None
     """torch intra-op threads (None: torch default; 1 is fastest for small models on busy CPUs)."""
 
+    def validate(self) -> None:
+        """Range-check the counts (:class:`~cogrnav.errors.UsageError` naming the flag)."""
+        from cogrnav.errors import check_range
+
+        check_range("--num-envs", self.num_envs, none_ok=False)
+        check_range("--episodes", self.episodes)
+        check_range("--max-steps", self.max_steps)
+        check_range("--threads", self.threads)
+
+
+def _round_robin(groups: list[list[Episode]]) -> list[Episode]:
+    """Interleave lists: the first of each, then the second of each, ..."""
+    out: list[Episode] = []
+    for i in range(max((len(g) for g in groups), default=0)):
+        out += [g[i] for g in groups if i < len(g)]
+    return out
+
 
 def episode_subset(episodes: list[Episode], n: int | None) -> list[Episode]:
-    """The first episodes of each room type, ``n`` in total (round-robin over room types)."""
+    """``n`` episodes balanced across room types, and within a room type across its scenes.
+
+    Round-robin over room types (in order of first appearance); each room type's episodes are
+    themselves interleaved over its scenes, so a cut never takes one room type (or one scene)
+    first. Every ``cogrnav`` path that evaluates "N episodes" (``--max-episodes``,
+    ``eval_episodes``, ``select --episodes``, the report's Random agent) goes through here. Returns
+    them in list (id) order; all of them when ``n`` is None or not smaller than the list.
+    """
     if n is None or n >= len(episodes):
         return episodes
-    by_room: dict[str, list[Episode]] = {}
+    by_room: dict[str, dict[str, list[Episode]]] = {}
     for e in episodes:
-        by_room.setdefault(e.room_type, []).append(e)
-    out: list[Episode] = []
-    i = 0
-    while len(out) < n:
-        added = False
-        for eps in by_room.values():
-            if i < len(eps) and len(out) < n:
-                out.append(eps[i])
-                added = True
-        if not added:
-            break
-        i += 1
-    return sorted(out, key=lambda e: e.id)
+        by_room.setdefault(e.room_type, {}).setdefault(e.scene, []).append(e)
+    per_room = [_round_robin(list(scenes.values())) for scenes in by_room.values()]
+    return sorted(_round_robin(per_room)[: max(n, 0)], key=lambda e: e.id)
 
 
 def fixed_episodes(data: Path, split: str, n: int | None) -> list[Episode]:
@@ -137,10 +151,14 @@ def _key(h: dict[str, float], frames: int) -> tuple[float, float, int]:
 
 def select(cfg: SelectConfig) -> dict[str, Any]:
     """Run the selection for ``cfg.run``; returns (and writes) ``RUN/eval/summary.json``."""
+    from cogrnav.errors import DataError
     from cogrnav.train.checkpoint import checkpoint_frames, list_checkpoints
     from cogrnav.train.config import TrainConfig
 
+    cfg.validate()
     run = Path(cfg.run)
+    if not run.is_dir():
+        raise DataError(f"--run {run}: no such run folder")
     if cfg.threads:
         import torch
 
@@ -195,11 +213,17 @@ def select(cfg: SelectConfig) -> dict[str, Any]:
 
 def main(argv: list[str] | None = None) -> int:
     cfg = tyro.cli(SelectConfig, args=argv, prog="cogrnav-select", description=__doc__)
+    from cogrnav.errors import EXIT_DATA, EXIT_USAGE, DataError, UsageError, message_of
+    from cogrnav.offline.errors import DatasetError
+
     try:
         res = select(cfg)
-    except (FileNotFoundError, ValueError) as e:
-        print(f"select: {e}", file=sys.stderr)
-        return 2
+    except UsageError as e:
+        print(f"cogrnav select: error: {e}", file=sys.stderr)
+        return EXIT_USAGE
+    except (DatasetError, DataError, OSError, ValueError) as e:  # missing / unreadable files
+        print(f"cogrnav select: error: {message_of(e)}", file=sys.stderr)
+        return EXIT_DATA
     from cogrnav.evaluate.metrics import print_summary
 
     h = res["best_" + res["select_split"]]

@@ -78,8 +78,14 @@ def main(argv: list[str] | None = None) -> int:
             raise SystemExit(
                 f"{cfg.episodes}: has {len(lines)} episodes, --index {cfg.index} is out of range"
             )
-        ep = json.loads(lines[cfg.index])
-        scene_name, start, actions = ep["scene"], ep["start"], [int(a) for a in ep["actions"]]
+        try:
+            ep = json.loads(lines[cfg.index])
+            scene_name, start, actions = ep["scene"], ep["start"], [int(a) for a in ep["actions"]]
+        except (ValueError, KeyError, TypeError) as e:
+            raise SystemExit(
+                f"{cfg.episodes}: episode {cfg.index} is not a `cogrnav eval` record ({e!r}); "
+                f"write one with `cogrnav eval --episodes-out FILE`"
+            ) from None
         target = target or ep["target"]
         title_extra = f" — find {ep['target']}: {'success' if ep.get('success') else 'failure'}, SPL {ep.get('spl', 0):.2f}"
     elif cfg.actions is not None:

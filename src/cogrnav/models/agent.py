@@ -27,7 +27,12 @@ import torch
 from torch import Tensor, nn
 
 from cogrnav.models.config import ModelConfig
-from cogrnav.models.fusion import ConcatFusion, TVDFusion
+from cogrnav.models.fusion import (
+    ConcatFusion,
+    DetectionConcatFusion,
+    DetectionSlots,
+    TVDFusion,
+)
 from cogrnav.models.graph import COGR, GAL, GraphReasoner
 from cogrnav.models.init import orthogonal_init
 from cogrnav.perception.node_features import build_node_features, node_feature_dim
@@ -93,8 +98,10 @@ class Agent(nn.Module):
         )
 
         self.node_dim = node_feature_dim(cfg.glove_dim, cfg.det_feature_dim)
-        self.graph: GraphReasoner
-        if cfg.uses_commonsense:
+        self.graph: GraphReasoner | DetectionSlots
+        if cfg.variant == "baseline":  # Table I row 1: per-slot FC, no graph attention
+            self.graph = DetectionSlots(self.node_dim, cfg.glove_dim)
+        elif cfg.uses_commonsense:
             self.graph = COGR(
                 self.node_dim,
                 self.num_categories,
@@ -109,7 +116,15 @@ class Agent(nn.Module):
             )
 
         self.fusion: nn.Module
-        if cfg.uses_tvd:
+        if cfg.variant == "baseline":
+            self.fusion = DetectionConcatFusion(
+                self.num_categories,
+                cfg.state_dim,
+                cfg.visual_channels,
+                cfg.visual_dim,
+                dropout=cfg.dropout,
+            )
+        elif cfg.uses_tvd:
             self.fusion = TVDFusion(
                 cfg.graph_dim,
                 cfg.state_dim,

@@ -12,7 +12,8 @@ from __future__ import annotations
 import math
 from typing import TypeVar
 
-from torch import nn
+import torch.nn.functional as F
+from torch import Tensor, nn
 
 M = TypeVar("M", bound=nn.Module)
 
@@ -31,3 +32,20 @@ def orthogonal_init(layer: M, gain: float = 1.0) -> M:
     if bias is not None:
         nn.init.zeros_(bias)
     return layer
+
+
+def pointwise(conv: nn.Conv2d, visual: Tensor) -> Tensor:
+    """A 1x1 ``conv`` applied as one matmul over pixels: ``(B, C_in, H, W) -> (B, H*W, C_out)``.
+
+    Same result as ``conv(visual).flatten(2).transpose(1, 2)``, but it reads the map channels-last,
+    which is free when ``visual`` is a channels-last view (the resident feature store's layout,
+    ``cogrnav.envs.features``) and lets a bf16 map go straight into an AMX / tensor-core GEMM
+    (measured 5.7 ms -> 0.7 ms for B = 128 on one Xeon core, docs/benchmarks.md). The parameters
+    stay those of ``nn.Conv2d``, so checkpoints are unchanged.
+    """
+    b, c, h, w = visual.shape
+    # (B, HW, C_in); contiguous() is free for a channels-last map and makes the GEMM (and so the
+    # result, bit for bit) the same whichever layout the map came in.
+    x = visual.permute(0, 2, 3, 1).reshape(b, h * w, c).contiguous()
+    weight = conv.weight.view(conv.out_channels, c)
+    return F.linear(x, weight, conv.bias)

@@ -8,7 +8,7 @@ import torch
 from torch import Tensor, nn
 
 from cogrnav.models.graph import masked_softmax
-from cogrnav.models.init import orthogonal_init
+from cogrnav.models.init import orthogonal_init, pointwise
 
 
 def sinusoidal_2d(channels: int, height: int, width: int, temperature: float = 10000.0) -> Tensor:
@@ -101,11 +101,11 @@ class TransformerVisualDecoder(nn.Module):
 
     def queries(self, visual: Tensor) -> Tensor:
         """``(B, 512, H, W)`` -> ``(B, H*W, dim)``: pointwise conv, + position embedding, flatten."""
-        x = self.pointwise(visual)  # (B, dim, H, W)
+        x = pointwise(self.pointwise, visual)  # (B, H*W, dim)
         pos = self.pos
-        if pos.shape[-2:] != x.shape[-2:]:
-            pos = sinusoidal_2d(x.shape[1], x.shape[2], x.shape[3]).to(x)
-        return (x + pos).flatten(2).transpose(1, 2)
+        if pos.shape[-2:] != visual.shape[-2:]:
+            pos = sinusoidal_2d(x.shape[-1], visual.shape[2], visual.shape[3]).to(x.device)
+        return x + pos.flatten(1).t().to(x.dtype)  # (B, H*W, dim)
 
     def forward(self, visual: Tensor, graph: Tensor, graph_mask: Tensor) -> Tensor:
         """``visual (B, 512, 7, 7)``, ``graph (B, N, graph_dim)``, ``graph_mask (B, N)``

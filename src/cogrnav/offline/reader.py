@@ -58,6 +58,8 @@ DETR = "detr_features_22cls.hdf5"
 FORMAT = "cogrnav-offline/1"
 DEFAULT_IMAGE_SIZE = (300, 300)  # (width, height) of the lineage's AI2-Thor offline images
 FEATURE_DIM = 256  # DETR decoder feature width
+# Shapes of one view's ResNet map (ours store (1, 512, 7, 7); the lineage's may drop the batch).
+RESNET_SHAPES: tuple[tuple[int, ...], ...] = ((1, 512, 7, 7), (512, 7, 7))
 
 
 def rebake_hint(
@@ -110,6 +112,14 @@ def _load_json(path: Path, scene: str, root: Path, lineage: bool = False) -> Any
             path.name,
             f"line {e.lineno}",
             f"malformed JSON ({e.msg}); {rebake_hint(root, scene, lineage=lineage)}",
+        ) from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise DatasetError(
+            scene,
+            path.name,
+            "",
+            f"cannot be read ({getattr(e, 'strerror', None) or e}); check its permissions, or "
+            f"{rebake_hint(root, scene, lineage=lineage)}",
         ) from None
 
 
@@ -280,7 +290,26 @@ class OfflineScene:
                 "",
                 f"file missing; {rebake_hint(self.path.parent, self.name, stage, self.lineage)}",
             )
-        return h5py.File(p, "r")
+        try:
+            return h5py.File(p, "r")
+        except OSError as e:
+            stage = {RESNET: "resnet18", DETR: "detr", IMAGES: "world"}.get(fname)
+            raise DatasetError(
+                self.name,
+                fname,
+                "",
+                f"not a readable HDF5 file ({e}); "
+                f"{rebake_hint(self.path.parent, self.name, stage, self.lineage)}",
+            ) from None
+
+    def _bad_feature(self, fname: str, key: str, what: str) -> DatasetError:
+        stage = {RESNET: "resnet18", DETR: "detr"}.get(fname)
+        return DatasetError(
+            self.name,
+            fname,
+            key,
+            f"{what}; {rebake_hint(self.path.parent, self.name, stage, self.lineage)}",
+        )
 
     def resnet(self) -> np.ndarray:
         """(V, 512, 7, 7) float16 ResNet-18 feature maps (loaded once, then cached)."""
@@ -293,9 +322,28 @@ class OfflineScene:
                             self.name, RESNET, k,
                             f"no feature map for this view; {rebake_hint(self.path.parent, self.name, 'resnet18', self.lineage)}",
                         )  # fmt: skip
-                    out[i] = np.asarray(f[k][()]).reshape(512, 7, 7)
+                    d = f[k]
+                    shape = tuple(getattr(d, "shape", ()))
+                    if shape not in RESNET_SHAPES:
+                        raise self._bad_feature(
+                            RESNET, k,
+                            f"feature map has shape {shape}, expected (1, 512, 7, 7) channels-first"
+                            + (" (this one is channels-last)" if shape[-1:] == (512,) else ""),
+                        )  # fmt: skip
+                    out[i] = np.asarray(d[()]).reshape(512, 7, 7)
+            bad = ~np.isfinite(out).all(axis=(1, 2, 3))
+            if bad.any():
+                first = self.keys[int(np.flatnonzero(bad)[0])]
+                raise self._bad_feature(
+                    RESNET, first, f"{int(bad.sum())} of {len(self.keys)} feature maps hold NaN/inf"
+                )
             self._resnet = out
         return self._resnet
+
+    def drop_feature_cache(self) -> None:
+        """Forget the cached ResNet maps and detection slots (a resident store holds a copy)."""
+        self._resnet = None
+        self._detections = {}
 
     def detections(self, min_score: float = 0.0) -> Slots:
         """Per-class best detections (see :class:`Slots`); rows scoring below ``min_score`` are
@@ -329,7 +377,15 @@ class OfflineScene:
                 order = rows[np.lexsort((-sc[rows], lab[rows]))]
                 labs, first = np.unique(lab[order], return_index=True)
                 best = order[first]
-                feats[i, labs] = np.asarray(g["features"][()])[best]
+                fv = np.asarray(g["features"][()])
+                if fv.ndim != 2 or fv.shape[1] != FEATURE_DIM or fv.shape[0] != lab.size:
+                    raise self._bad_feature(
+                        DETR, f"{k}/features",
+                        f"shape {fv.shape}, expected ({lab.size}, {FEATURE_DIM}) (one row per label)",
+                    )  # fmt: skip
+                if not (np.isfinite(fv[best]).all() and np.isfinite(sc[best]).all()):
+                    raise self._bad_feature(DETR, f"{k}/features", "detections hold NaN/inf")
+                feats[i, labs] = fv[best]
                 boxes[i, labs] = np.asarray(g["bboxes"][()], dtype=np.float32)[best] / scale
                 scores[i, labs] = sc[best]
                 mask[i, labs] = True
@@ -383,6 +439,19 @@ class OfflineScene:
         return f"OfflineScene({self.name!r}, views={len(self.keys)}, room={self.room_type})"
 
 
+def is_safe_scene_name(name: Any) -> bool:
+    """A scene name is one plain folder name: it cannot leave the dataset root (``../x``,
+    ``/abs``, ``a/b``, ``.``, ``..``)."""
+    return (
+        isinstance(name, str)
+        and name not in ("", ".", "..")
+        and "/" not in name
+        and "\\" not in name
+        and "\0" not in name
+        and not Path(name).is_absolute()
+    )
+
+
 def _room_type_from_name(scene: str) -> str:
     if re.fullmatch(r"FloorPlan\d+", scene):
         return ithor_room_of(scene)[0]
@@ -424,7 +493,10 @@ class OfflineDataset:
     """A dataset root. ``scene(name)`` objects are LRU-cached (``cache_size`` scenes, each with
     whatever features were loaded), so the paper preset need not hold every scene in RAM."""
 
-    def __init__(self, root: str | Path, cache_size: int = 8) -> None:
+    def __init__(self, root: str | Path, cache_size: int = 8, strict: bool = True) -> None:
+        """Open ``root``. With ``strict`` (every consumer but the validator, which reports these
+        itself) an unknown ``format`` version, an unknown ``family`` or a scene name that leaves
+        the root raise :class:`DatasetError` here."""
         self.root = Path(root)
         if not self.root.is_dir():
             raise DatasetError(
@@ -447,14 +519,76 @@ class OfflineDataset:
                     f"line {e.lineno}",
                     f"malformed JSON ({e.msg}); re-run `cogrnav bake --out {self.root}`",
                 ) from None
+            except (OSError, UnicodeDecodeError) as e:
+                raise DatasetError(
+                    "",
+                    DATASET_JSON,
+                    "",
+                    f"cannot be read ({getattr(e, 'strerror', None) or e}); check its permissions",
+                ) from None
+            if not isinstance(self.meta, dict):
+                raise DatasetError(
+                    "",
+                    DATASET_JSON,
+                    "",
+                    f"expected a JSON object, found {type(self.meta).__name__}; "
+                    f"re-run `cogrnav bake --out {self.root}`",
+                )
+            if strict:
+                self._check_meta()
         self.cache_size = max(1, int(cache_size))
         self._cache: OrderedDict[str, OfflineScene] = OrderedDict()
 
+    def _check_meta(self) -> None:
+        """The dataset.json fields every reader relies on: format version, family, scene names."""
+        fmt = self.meta.get("format", FORMAT)  # absent in hand-written test metas: assume ours
+        if fmt != FORMAT:
+            raise DatasetError(
+                "",
+                DATASET_JSON,
+                "format",
+                f"unknown format version {fmt!r}; this cogrnav reads {FORMAT!r}. Re-bake it with "
+                f"`cogrnav bake --out NEW_DIR`, or use the cogrnav version that wrote it",
+            )
+        fam = self.meta.get("family", "ithor")
+        if fam not in FAMILIES:
+            raise DatasetError(
+                "",
+                DATASET_JSON,
+                "family",
+                f"unknown dataset family {fam!r}; expected one of {sorted(FAMILIES)} "
+                f"(fix the field or re-bake with `cogrnav bake --family ...`)",
+            )
+        splits = self.meta.get("splits", {})
+        if not isinstance(splits, dict) or not all(isinstance(v, list) for v in splits.values()):
+            raise DatasetError(
+                "", DATASET_JSON, "splits", "expected {split: [scene, ...]}; re-run the bake"
+            )
+        for split, names in splits.items():
+            for n in names:
+                if not is_safe_scene_name(n):
+                    raise DatasetError(
+                        "",
+                        DATASET_JSON,
+                        f"splits.{split}",
+                        f"scene name {n!r} is not a plain folder name inside the dataset root "
+                        f"(no '/', '\\', '..' or absolute paths); fix dataset.json",
+                    )
+
     @cached_property
     def family(self) -> Family:
-        """The family named by dataset.json ``family`` (ithor when absent); when dataset.json
-        lists ``targets``/``categories`` those win, so a dataset may use a subset or reorder."""
-        base = FAMILIES.get(str(self.meta.get("family", "ithor")), ITHOR)
+        """The family named by dataset.json ``family`` (ithor when absent; an unknown name is a
+        :class:`DatasetError`, never a silent iTHOR); when dataset.json lists
+        ``targets``/``categories`` those win, so a dataset may use a subset or reorder."""
+        fam = str(self.meta.get("family", "ithor"))
+        if fam not in FAMILIES:
+            raise DatasetError(
+                "",
+                DATASET_JSON,
+                "family",
+                f"unknown dataset family {fam!r}; expected one of {sorted(FAMILIES)}",
+            )
+        base = FAMILIES[fam]
         targets = tuple(self.meta.get("targets") or base.targets)
         categories = tuple(self.meta.get("categories") or base.categories)
         if (targets, categories) == (base.targets, base.categories):
@@ -490,6 +624,14 @@ class OfflineDataset:
         if name in self._cache:
             self._cache.move_to_end(name)
             return self._cache[name]
+        if not is_safe_scene_name(name):
+            raise DatasetError(
+                str(name),
+                "",
+                "",
+                f"not a scene name: scenes are plain folders inside {self.root} (no '/', '\\', "
+                f"'..' or absolute paths)",
+            )
         path = self.root / name
         if not path.is_dir():
             raise DatasetError(

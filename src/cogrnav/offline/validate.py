@@ -414,12 +414,16 @@ class _SceneChecker:
                 self.err(R.RESNET, k, "expected a dataset, found a group")
                 return
             if tuple(d.shape) not in shapes or d.dtype not in (np.float16, np.float32):
+                last = " (channels-last)" if tuple(d.shape)[-1:] == (512,) else ""
                 self.err(
                     R.RESNET,
                     k,
-                    f"expected (1, 512, 7, 7) float16, found {tuple(d.shape)} {d.dtype}",
+                    f"expected (1, 512, 7, 7) float16, found {tuple(d.shape)} {d.dtype}{last}",
                 )
                 return  # one shape error per file is enough; the stage wrote them all alike
+            if not np.isfinite(d[()]).all():
+                self.err(R.RESNET, k, "feature map holds NaN/inf")
+                return
 
     def check_detr(self, f: h5py.File) -> None:
         missing = set(self._missing_keys(R.DETR, f))
@@ -449,6 +453,9 @@ class _SceneChecker:
                 self.err(
                     R.DETR, f"{k}/labels", f"expected integer labels, found {g['labels'].dtype}"
                 )
+                return
+            if not (np.isfinite(g["features"][()]).all() and np.isfinite(g["scores"][()]).all()):
+                self.err(R.DETR, f"{k}/features", "features or scores hold NaN/inf")
                 return
             lab = g["labels"][()]
             if lab.size and (lab.min() < 0 or lab.max() >= C):
@@ -538,6 +545,13 @@ def _check_meta(ds: R.OfflineDataset, report: Report) -> None:
     if not isinstance(splits, dict) or not all(isinstance(v, list) for v in splits.values()):
         bad("splits", "expected {split: [scene, ...]}")
     else:
+        for split, names in splits.items():
+            unsafe = [n for n in names if not R.is_safe_scene_name(n)]
+            if unsafe:
+                bad(
+                    f"splits.{split}",
+                    f"scene names must be plain folder names inside the root: {_few(unsafe)}",
+                )
         rts = m.get("scene_room_types", {})
         no_rt = [s for names in splits.values() for s in names if s not in rts]
         if no_rt:
@@ -562,7 +576,13 @@ def _check_episodes(ds: R.OfflineDataset, report: Report, scenes: set[str]) -> N
         fname = f"episodes/{path.name}"
         split_scenes = set(ds.meta.get("splits", {}).get(split, []))
         n = 0
-        for lineno, line in enumerate(path.read_text().splitlines(), start=1):
+        try:
+            text = path.read_text()
+        except (OSError, UnicodeDecodeError) as e:
+            reason = getattr(e, "strerror", None) or str(e)
+            report.errors.append(DatasetError("", fname, "", f"cannot be read ({reason}); {fix}"))
+            continue
+        for lineno, line in enumerate(text.splitlines(), start=1):
             if not line.strip():
                 continue
             where = f"line {lineno}"
@@ -576,6 +596,9 @@ def _check_episodes(ds: R.OfflineDataset, report: Report, scenes: set[str]) -> N
                 bad(f"malformed JSON ({e.msg})")
                 continue
             n += 1
+            if not isinstance(ep, dict):
+                bad(f"expected a JSON object with {list(EPISODE_FIELDS)}, found {line.strip()!r}")
+                continue
             absent = [f for f in EPISODE_FIELDS if f not in ep]
             if absent:
                 bad(f"fields missing: {absent}")
@@ -618,18 +641,38 @@ def validate(
     :class:`DatasetError` is raised; otherwise inspect ``Report.errors``.
     """
     root = Path(root)
+    unknown = [s for s in require if s not in STAGE_FILES]
+    if unknown:
+        from cogrnav.errors import UsageError
+
+        raise UsageError(
+            f"--require: unknown stage(s) {unknown}; choose from {sorted(STAGE_FILES)}"
+        )
     try:
-        ds = R.OfflineDataset(root, cache_size=2)
+        ds = R.OfflineDataset(root, cache_size=2, strict=False)
     except DatasetError as e:
         if raise_on_error:
             raise
         return Report(root, errors=[e])
     report = Report(root)
     _check_meta(ds, report)
-    unknown = [s for s in require if s not in STAGE_FILES]
-    if unknown:
-        raise ValueError(f"unknown stage(s) {unknown}; choose from {sorted(STAGE_FILES)}")
+    if any(e.key in ("format", "family") or e.key.startswith("splits") for e in report.errors):
+        # Every later check depends on these fields: report them alone.
+        if raise_on_error:
+            report.raise_first()
+        return report
     names = list(scenes) if scenes else ds.scenes
+    if not names:
+        where = f"{root / R.DATASET_JSON} lists" if not ds.lineage else f"{root} holds"
+        report.errors.append(
+            DatasetError(
+                "",
+                R.DATASET_JSON if not ds.lineage else "",
+                "splits",
+                f"{where} no scenes: nothing to train or evaluate on; bake some with "
+                f"`cogrnav bake --out {root}`",
+            )
+        )
     if not scenes:
         listed = set(names)
         stray = sorted(
@@ -670,10 +713,11 @@ class ValidateConfig:
 def print_report(report: Report, max_errors: int = 50) -> None:
     """Rich summary: one row per scene, then the errors and warnings."""
     from rich.console import Console
+    from rich.markup import escape
     from rich.table import Table
 
     con = Console()
-    t = Table(title=f"cogrnav validate {report.root}")
+    t = Table(title=escape(f"cogrnav validate {report.root}"))
     for col in ("scene", "split", "room", "views", "edges", "files", "errors"):
         t.add_column(
             col, justify="right" if col in ("views", "edges", "files", "errors") else "left"
@@ -681,9 +725,9 @@ def print_report(report: Report, max_errors: int = 50) -> None:
     for s in report.scenes:
         style = "red" if s.errors else "green"
         t.add_row(
-            s.name,
-            s.split,
-            s.room_type,
+            escape(s.name),
+            escape(s.split),
+            escape(s.room_type),
             str(s.views),
             str(s.edges),
             str(len(s.files)),
@@ -694,10 +738,12 @@ def print_report(report: Report, max_errors: int = 50) -> None:
         con.print(
             "episode lists: " + ", ".join(f"{k} {v}" for k, v in sorted(report.episodes.items()))
         )
+    # Messages hold literal brackets (keys like [format], [FloorPlan1|...]): escape them, or rich
+    # would take them for markup and print nothing.
     for w in report.warnings[:max_errors]:
-        con.print(f"[yellow]warning[/yellow] {w}", markup=True, highlight=False)
+        con.print(f"[yellow]warning[/yellow] {escape(str(w))}", markup=True, highlight=False)
     for e in report.errors[:max_errors]:
-        con.print(f"[red]error[/red] {e}", highlight=False)
+        con.print(f"[red]error[/red] {escape(str(e))}", highlight=False)
     if len(report.errors) > max_errors:
         con.print(f"... and {len(report.errors) - max_errors} more errors")
     verdict = "[green]OK[/green]" if report.ok else f"[red]{len(report.errors)} errors[/red]"

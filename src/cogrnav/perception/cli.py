@@ -56,7 +56,7 @@ class Train:
     """Override the preset's encoder and decoder depth (both)."""
     lr: float | None = None
     """Override the transformer learning rate (the backbone's keeps the preset's ratio)."""
-    device: Literal["cpu", "cuda"] | None = None
+    device: Literal["auto", "cpu", "cuda"] | None = None
     """Override the preset's device."""
     threads: int = 0
     """torch intra-op threads (0 = torch default; 1 is faster on a busy shared machine)."""
@@ -78,7 +78,7 @@ class Eval:
     """Split to evaluate (dataset.json splits)."""
     weights: Path | None = None
     """Detector folder; default ROOT/weights/detr."""
-    device: Literal["cpu", "cuda"] = "cpu"
+    device: Literal["auto", "cpu", "cuda"] = "cpu"
     """Where to run."""
     threads: int = 0
     """torch intra-op threads (0 = torch default)."""
@@ -100,7 +100,7 @@ class Export:
     """Detector folder; default ROOT/weights/detr."""
     score_threshold: float | None = None
     """Keep a class's best query if its probability is >= this; default the trained config's."""
-    device: Literal["cpu", "cuda"] = "cpu"
+    device: Literal["auto", "cpu", "cuda"] = "cpu"
     """Where to run."""
     threads: int = 0
     """torch intra-op threads (0 = torch default)."""

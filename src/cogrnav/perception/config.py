@@ -94,7 +94,7 @@ class PerceptionConfig:
     DETR trained on the training scenes' images."""
     detr: DetrTrainConfig = field(default_factory=DetrTrainConfig)
     """DETR size and training schedule (used when detector == "detr")."""
-    device: Literal["cpu", "cuda"] = "cpu"
+    device: Literal["auto", "cpu", "cuda"] = "cpu"
     """Where the networks run. ``cuda`` fails with a clear error when no GPU is visible."""
     batch_size: int = 32
     """Views per forward pass when extracting features / detections."""

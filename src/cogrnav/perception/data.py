@@ -168,10 +168,8 @@ def apply_threads(n: int) -> None:
 
 
 def resolve_device(name: str) -> torch.device:
-    """``cpu`` or ``cuda`` as a torch device; a clear error when CUDA was asked for but is absent."""
-    if name == "cuda" and not torch.cuda.is_available():
-        raise RuntimeError(
-            "PerceptionConfig.device is 'cuda' but torch sees no GPU; pass device='cpu' "
-            "(e.g. a smaller preset) or run on a machine with CUDA."
-        )
-    return torch.device(name)
+    """``auto`` / ``cpu`` / ``cuda`` as a torch device (:func:`cogrnav.device.resolve_device`);
+    a clear error when CUDA was asked for but is absent."""
+    from cogrnav.device import resolve_device as _resolve
+
+    return _resolve(name)

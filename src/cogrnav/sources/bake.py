@@ -22,8 +22,10 @@ from typing import Any, Literal
 import tyro
 
 from cogrnav.categories import (
+    DEFAULT_SPLIT_SCHEME,
     FAMILIES,
     ROOM_TYPES,
+    SplitScheme,
     ithor_room_of,
     ithor_scene_names,
     ithor_split_of,
@@ -68,12 +70,19 @@ class BakeConfig:
     resnet_weights: Path | None = None
     """A torchvision ResNet-18 state dict (ImageNet); without it the backbone is pretrained on the
     baked training scenes."""
-    perception_device: Literal["cpu", "cuda"] | None = None
+    perception_device: Literal["auto", "cpu", "cuda"] | None = None
     """Device of the perception stages; default: the preset's (cuda for `paper`)."""
+    split_scheme: SplitScheme = DEFAULT_SPLIT_SCHEME
+    """How AI2-Thor scenes 21-30 divide into val and test: ``contiguous`` = 21-25 val, 26-30 test
+    (default; the paper's 5 + 5, see docs/paper-mapping.md "Splits"), ``odd_even`` = odd val, even
+    test (this project's split before issue 11). Recorded in dataset.json."""
     episodes: bool = True
     """Write the fixed evaluation episode lists (episodes/{split}.jsonl) at the end."""
     progress: bool = True
     """Show progress bars."""
+    force: bool = False
+    """Bake into an existing non-empty --out folder that holds no dataset.json (refused
+    otherwise, so that a typo cannot scatter scene folders among the user's files)."""
 
 
 @dataclass(frozen=True)
@@ -83,28 +92,34 @@ class Preset:
     image_size: int
     detector: str
     perception_preset: str
+    per_type: dict[str, int] | None = None
+    """AI2-Thor scenes per room type and split; when set, ``scenes`` is re-derived under the
+    bake's ``split_scheme`` (the first ``n`` scenes of each split, in number order)."""
 
 
 def _ithor_subset(
-    per_type: dict[str, int], room_types: tuple[str, ...] = ROOM_TYPES
+    per_type: dict[str, int],
+    room_types: tuple[str, ...] = ROOM_TYPES,
+    scheme: str = DEFAULT_SPLIT_SCHEME,
 ) -> dict[str, list[str]]:
     out: dict[str, list[str]] = {"train": [], "val": [], "test": []}
     for room in room_types:
         names = ithor_scene_names(room)
         for split, n in per_type.items():
-            picked = [s for i, s in enumerate(names, 1) if ithor_split_of(i) == split][:n]
+            picked = [s for i, s in enumerate(names, 1) if ithor_split_of(i, scheme) == split][:n]
             out[split] += picked
     return out
 
 
 PRESETS: dict[str, Preset] = {
     # A kitchen and a bathroom to train on, one bathroom each for val and test: seconds to bake.
+    # (Bathroom 21 is val and 26 test under both split schemes.)
     "smoke": Preset(
         "ithor",
         {
             "train": ["FloorPlan1", "FloorPlan401"],
             "val": ["FloorPlan421"],
-            "test": ["FloorPlan422"],
+            "test": ["FloorPlan426"],
         },
         128,
         "oracle",
@@ -112,11 +127,21 @@ PRESETS: dict[str, Preset] = {
     ),
     # Every room type, a handful of training scenes, one val and one test scene each.
     "quick": Preset(
-        "ithor", _ithor_subset({"train": 2, "val": 1, "test": 1}), 224, "oracle", "quick"
+        "ithor",
+        _ithor_subset({"train": 2, "val": 1, "test": 1}),
+        224,
+        "oracle",
+        "quick",
+        {"train": 2, "val": 1, "test": 1},
     ),
     # The paper's setup: all 120 rooms (and, separately, the 75 apartments).
     "paper": Preset(
-        "ithor", _ithor_subset({"train": 20, "val": 5, "test": 5}), 300, "detr", "paper"
+        "ithor",
+        _ithor_subset({"train": 20, "val": 5, "test": 5}),
+        300,
+        "detr",
+        "paper",
+        {"train": 20, "val": 5, "test": 5},
     ),
 }
 
@@ -125,9 +150,9 @@ def robothor_splits() -> dict[str, list[str]]:
     return {s: robothor_scene_names(s) for s in ("train", "val", "test")}
 
 
-def _split_of(family: str, name: str) -> str:
+def _split_of(family: str, name: str, scheme: str = DEFAULT_SPLIT_SCHEME) -> str:
     if family == "ithor":
-        return ithor_split_of(ithor_room_of(name)[1])
+        return ithor_split_of(ithor_room_of(name)[1], scheme)
     return robothor_split_of(name)
 
 
@@ -146,7 +171,9 @@ def resolve(cfg: BakeConfig) -> list[tuple[Path, str, dict[str, list[str]], int]
     )
     out = []
     for fam in families:
-        if fam == p.family:
+        if fam == p.family and p.per_type is not None:
+            splits = _ithor_subset(p.per_type, scheme=cfg.split_scheme)
+        elif fam == p.family:
             splits = {k: list(v) for k, v in p.scenes.items()}
         elif fam == "robothor":
             splits = (
@@ -159,11 +186,11 @@ def resolve(cfg: BakeConfig) -> list[tuple[Path, str, dict[str, list[str]], int]
                 }
             )
         else:
-            splits = {k: list(v) for k, v in PRESETS["paper"].scenes.items()}
+            splits = _ithor_subset({"train": 20, "val": 5, "test": 5}, scheme=cfg.split_scheme)
         if cfg.scenes:
             splits = {"train": [], "val": [], "test": []}
             for s in cfg.scenes:
-                splits[_split_of(fam, s)].append(s)
+                splits[_checked_split_of(fam, s, cfg.split_scheme)].append(s)
         root = cfg.out / fam if len(families) > 1 else cfg.out
         out.append((root, fam, splits, size))
     return out
@@ -189,10 +216,62 @@ def _meta_for(
         "targets": list(f.targets),
         "categories": list(f.categories),
         "splits": splits,
+        "split_scheme": cfg.split_scheme if fam == "ithor" else "robothor-names",
         "scene_room_types": {n: _room_type(fam, n) for n in names},
         "stages": {},
         "created": datetime.now(UTC).isoformat(timespec="seconds"),
     }
+
+
+def _checked_split_of(family: str, name: str, scheme: str) -> str:
+    """The split of ``--scenes`` name ``name``; a :class:`~cogrnav.errors.UsageError` naming the
+    valid names when it is not a scene of ``family``."""
+    from cogrnav.errors import UsageError
+
+    try:
+        return _split_of(family, name, scheme)
+    except (ValueError, KeyError, IndexError):
+        example = "FloorPlan1..30, 201..230, 301..330, 401..430" if family == "ithor" else (
+            "Train_1_1 .. Train_12_5, Val_1_1 .. Val_3_5, Test_1_1 .."
+        )  # fmt: skip
+        raise UsageError(
+            f"--scenes {name!r} is not a {family} scene; {family} scenes are named {example}"
+        ) from None
+
+
+def _read_existing_meta(path: Path) -> dict[str, Any]:
+    """An existing ``dataset.json`` this bake may continue; a foreign or broken one is refused
+    with a message (the bake never adds to a dataset it did not write)."""
+    try:
+        old = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise SystemExit(
+            f"{path}: exists but cannot be read as a cogrnav dataset ({e}). Bake into a new "
+            f"--out folder."
+        ) from None
+    if not isinstance(old, dict) or old.get("format") != FORMAT:
+        got = old.get("format") if isinstance(old, dict) else type(old).__name__
+        raise SystemExit(
+            f"{path}: not a {FORMAT!r} dataset (format {got!r}); `cogrnav bake` only continues "
+            f"datasets it wrote. Bake into a new --out folder."
+        )
+    if not isinstance(old.get("splits"), dict) or not isinstance(
+        old.get("scene_room_types", {}), dict
+    ):
+        raise SystemExit(f"{path}: 'splits' or 'scene_room_types' is malformed; re-bake elsewhere")
+    old.setdefault("scene_room_types", {})
+    return old
+
+
+def sweep_tmp(root: Path) -> list[Path]:
+    """Delete the temporary files (``.NAME.XXXX.tmp``, see ``offline.io.atomic_path``) a killed
+    bake left under ``root``; returns them. Only called on a dataset this bake owns."""
+    gone = []
+    for tmp in Path(root).rglob(".*.tmp"):
+        if tmp.is_file():
+            tmp.unlink(missing_ok=True)
+            gone.append(tmp)
+    return gone
 
 
 def _load_or_init_meta(root: Path, fresh: dict[str, Any]) -> dict[str, Any]:
@@ -200,7 +279,15 @@ def _load_or_init_meta(root: Path, fresh: dict[str, Any]) -> dict[str, Any]:
     if not path.exists():
         write_json_atomic(path, fresh, indent=1)
         return fresh
-    old = json.loads(path.read_text())
+    old = _read_existing_meta(path)
+    # Datasets baked before split schemes existed used odd/even.
+    old.setdefault("split_scheme", "odd_even" if old.get("family") == "ithor" else "robothor-names")
+    if old["split_scheme"] != fresh.get("split_scheme"):
+        raise SystemExit(
+            f"{path}: baked with split scheme {old['split_scheme']!r} but this bake asks for "
+            f"{fresh.get('split_scheme')!r}. Bake into a new --out folder, or pass "
+            f"--split-scheme {old['split_scheme']} to continue the old dataset."
+        )
     for k in ("family", "seed", "image_size", "shift"):
         if old.get(k) != fresh.get(k):
             raise SystemExit(
@@ -314,10 +401,18 @@ def make_stages(cfg: BakeConfig, size: int, world: WorldConfig) -> list[Stage]:
 def bake(cfg: BakeConfig) -> list[Path]:
     """Bake every dataset root the config describes; returns the roots."""
     roots = []
+    from cogrnav.errors import check_out_dir, check_range
+
+    check_range("--workers", cfg.workers, low=0)
+    check_range("--image-size", cfg.image_size)
     for root, fam, splits, size in resolve(cfg):
         world = WorldConfig(image_size=(size, size), image_format=cfg.image_format)
+        check_out_dir(root, cfg.force, (root / "dataset.json").is_file())
         root.mkdir(parents=True, exist_ok=True)
         meta = _load_or_init_meta(root, _meta_for(cfg, fam, splits, size, world))
+        swept = sweep_tmp(root)  # half-written files of a killed bake
+        if swept:
+            print(f"removed {len(swept)} temporary files left by an interrupted bake in {root}")
         scenes = [n for v in splits.values() for n in v]
         workers = cfg.workers or os.cpu_count() or 1
         t0 = time.perf_counter()

@@ -18,6 +18,7 @@ restores model, optimizer and counters but is not bit-exact (use the batched tra
 from __future__ import annotations
 
 import math
+import os
 import queue as queue_mod
 import time
 import traceback
@@ -93,6 +94,12 @@ class SharedAdam(torch.optim.Adam):
                     g[k] = v
 
 
+def parent_died(parent: int) -> bool:
+    """Whether the process that started this worker (pid ``parent``) is gone: the worker is then
+    re-parented (to init or a subreaper), so its parent pid changes."""
+    return os.getppid() != parent
+
+
 def ensure_shared_grads(local: nn.Module, shared: nn.Module) -> None:
     """Point the shared parameters' gradients at the local ones (no copy; Hogwild)."""
     for lp, sp in zip(local.parameters(), shared.parameters(), strict=True):
@@ -111,7 +118,10 @@ def worker_main(
     out: Any,
     teacher_path: str | None,
 ) -> None:
-    """One A3C worker: whole-episode rollouts until ``stop`` is set or the budget is spent."""
+    """One A3C worker: whole-episode rollouts until ``stop`` is set, the budget is spent, or the
+    trainer process died (checked before every episode, so a ``kill -9`` of the trainer does not
+    leave its workers training and holding memory forever)."""
+    parent = os.getppid()
     try:
         torch.set_num_threads(1)
         seed = cfg.seed + 1 + rank
@@ -129,6 +139,9 @@ def worker_main(
         raw, _ = env.reset(seed=seed)
         out.put(("ready", rank, time.time()))
         while not stop.is_set():
+            if parent_died(parent):
+                out.cancel_join_thread()  # nobody reads the queue: do not block on exit
+                return
             local.load_state_dict(shared_model.state_dict())
             hidden = local.initial_state(1)
             t_hidden = teacher.initial_state(1) if teacher is not None else None

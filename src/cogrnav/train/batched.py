@@ -7,6 +7,13 @@ Eq. (10) loss (:mod:`cogrnav.train.losses`). Rollouts cut mid-episode bootstrap 
 ends. Under torchrun each rank does this with its own envs and DistributedDataParallel averages
 the gradients.
 
+Input path (issue "features resident"): the env runs in ``observations="indices"`` mode and hands
+back only global view indices; the split's features live once in a
+:class:`~cogrnav.envs.features.FeatureStore` on the training device (bf16 under bf16 autocast),
+and each step gathers them with one indexed read per field. ``TrainConfig.amp`` runs the model
+under bf16 autocast where the hardware has bf16 units; losses, parameters and Adam stay float32.
+Every phase of the loop is timed and logged (``time/*`` columns of metrics.jsonl).
+
 Exact resume: a checkpoint stores, besides model / optimizer / RNGs, the vector env's state
 (sampler RNG and in-flight episodes), the current observation and the LSTM states, so a run
 killed after a checkpoint and resumed reproduces the uninterrupted run bit for bit (same device,
@@ -25,6 +32,7 @@ import torch
 from torch import Tensor, nn
 
 from cogrnav.models import Agent, Hidden, reset_hidden
+from cogrnav.precision import autocast, resolve_amp, store_dtype
 from cogrnav.train import envs as envs_mod
 from cogrnav.train import losses
 from cogrnav.train.builder import (
@@ -45,7 +53,7 @@ from cogrnav.train.checkpoint import (
 from cogrnav.train.common import EpisodeWindow, budget, check_finite, finished
 from cogrnav.train.config import TrainConfig
 from cogrnav.train.distributed import DistInfo, all_reduce_sum, barrier, rank_device
-from cogrnav.train.policy import load_agent, obs_to_torch
+from cogrnav.train.policy import load_agent
 from cogrnav.train.run import Progress, RunDir
 
 
@@ -59,6 +67,34 @@ def seed_everything(seed: int) -> None:
 
 def _detach(h: Hidden) -> Hidden:
     return h[0].detach(), h[1].detach()
+
+
+class PhaseTimer:
+    """Wall time per phase of the loop (env, gather, forward, backward, ...), summed until read.
+
+    On CUDA the clock is read after a synchronize only when ``sync`` is set (off by default: a
+    sync per phase would itself cost throughput); the CPU numbers are exact."""
+
+    PHASES = ("env", "gather", "forward", "teacher", "expert", "backward", "optimizer", "other")
+
+    def __init__(self, sync_cuda: bool = False) -> None:
+        self.sums = dict.fromkeys(self.PHASES, 0.0)
+        self.sync_cuda = sync_cuda and torch.cuda.is_available()
+        self._t = time.perf_counter()
+
+    def lap(self, phase: str) -> None:
+        """Charge the time since the previous lap to ``phase``."""
+        if self.sync_cuda:
+            torch.cuda.synchronize()
+        now = time.perf_counter()
+        self.sums[phase] += now - self._t
+        self._t = now
+
+    def pop(self) -> dict[str, float]:
+        """Seconds per phase since the last pop (``time/<phase>`` keys), then reset."""
+        out = {f"time/{k}": v for k, v in self.sums.items()}
+        self.sums = dict.fromkeys(self.PHASES, 0.0)
+        return out
 
 
 class BatchedTrainer:
@@ -109,7 +145,14 @@ class BatchedTrainer:
                     f"{tinfo['model_build']['family']!r}, this run is {self.model_build['family']!r}"
                 )
 
+        self.amp = resolve_amp(cfg.amp, self.device)
         self.env = envs_mod.make_vector_env(self.dataset, cfg, cfg.num_envs)
+        # The split's features, once, on the device; the env only hands out view indices.
+        self.store = envs_mod.feature_store(
+            self.env, self.device, store_dtype(self.amp), progress=cfg.progress
+        )
+        self.obs_dtype = self.store.dtype if self.amp is not None else torch.float32
+        self.timer = PhaseTimer()
         from cogrnav.evaluate.agents import OracleAgent
 
         self.expert = OracleAgent()  # shortest-path labels for the optional imitation term
@@ -137,7 +180,7 @@ class BatchedTrainer:
             self._load(ckpt)
         else:
             raw, _ = self.env.reset(seed=cfg.seed + 7919 * self.info.rank)
-            self.obs = obs_to_torch(raw, self.device)
+            self.obs = self.store.observe(raw, self.obs_dtype)
 
     # -- checkpoints ------------------------------------------------------------------------------
 
@@ -157,7 +200,8 @@ class BatchedTrainer:
                 "kind": "batched",
                 "world_size": self.info.world_size,
                 "env": envs_mod.env_state(self.env),
-                "obs": {k: v.cpu() for k, v in self.obs.items()},
+                # The observation is a function of the env state (restored above it).
+                "obs": {},
                 "hidden": [t.cpu() for t in self.hidden],
                 "t_hidden": [t.cpu() for t in self.t_hidden] if self.t_hidden is not None else [],
                 "window": self.window.to_list(),
@@ -206,7 +250,7 @@ class BatchedTrainer:
                 f"{self.info.world_size}; resume with the same torchrun --nproc_per_node"
             )
         envs_mod.load_env_state(self.env, tr["env"])
-        self.obs = {k: v.to(self.device) for k, v in tr["obs"].items()}
+        self.obs = self.store.observe(self.env.observe(), self.obs_dtype)
         self.hidden = (tr["hidden"][0].to(self.device), tr["hidden"][1].to(self.device))
         if self.t_hidden is not None and tr["t_hidden"]:
             self.t_hidden = (tr["t_hidden"][0].to(self.device), tr["t_hidden"][1].to(self.device))
@@ -238,21 +282,31 @@ class BatchedTrainer:
             cfg.imitation_frames <= 0 or self.frames < cfg.imitation_frames
         )
         expert_t: list[Tensor] = []
+        timer = self.timer
+        timer.lap("other")
         for _ in range(cfg.rollout):
             if imitate:
                 # The expert labels the state the learner is in (before it acts).
                 expert = self.expert.act({}, np.zeros(cfg.num_envs, dtype=bool))
                 expert_t.append(torch.from_numpy(expert).to(self.device))
-            logits, value, self.hidden = self.model(self.obs, self.hidden)  # (B, 6), (B,)
+                timer.lap("expert")
+            with autocast(self.device, self.amp):
+                logits, value, self.hidden = self.model(self.obs, self.hidden)  # (B, 6), (B,)
+            logits, value = logits.float(), value.float()
             with torch.no_grad():
                 action = torch.distributions.Categorical(logits=logits).sample()  # (B,)
-                if self.teacher is not None and self.t_hidden is not None:
+            timer.lap("forward")
+            if self.teacher is not None and self.t_hidden is not None:
+                with torch.no_grad(), autocast(self.device, self.amp):
                     t_logits, _, self.t_hidden = self.teacher(self.obs, self.t_hidden)
-                    teacher_t.append(t_logits)
+                teacher_t.append(t_logits.float())
+                timer.lap("teacher")
             raw, reward, term, trunc, infos = self.env.step(action.cpu().numpy())
             done = torch.from_numpy(np.logical_or(term, trunc)).to(self.device)
+            timer.lap("env")
             # Same-step autoreset: ``raw`` already starts the next episode where done.
-            self.obs = obs_to_torch(raw, self.device)
+            self.obs = self.store.observe(raw, self.obs_dtype)
+            timer.lap("gather")
             self.hidden = reset_hidden(self.hidden, done)
             if self.t_hidden is not None:
                 self.t_hidden = reset_hidden(self.t_hidden, done)
@@ -262,8 +316,10 @@ class BatchedTrainer:
             actions_t.append(action)
             rewards_t.append(torch.as_tensor(reward, dtype=torch.float32, device=self.device))
             dones_t.append(done.float())
-        with torch.no_grad():
+        with torch.no_grad(), autocast(self.device, self.amp):
             _, bootstrap, _ = self.agent(self.obs, self.hidden)  # V(s_T) (B,)
+        bootstrap = bootstrap.float()
+        timer.lap("forward")
         terms = losses.total_loss(
             torch.stack(logits_t),  # (T, B, 6)
             torch.stack(actions_t),  # (T, B)
@@ -279,12 +335,14 @@ class BatchedTrainer:
         )
         self.optimizer.zero_grad(set_to_none=True)
         terms.total.backward()
+        timer.lap("backward")
         max_norm = cfg.grad_clip if cfg.grad_clip > 0 else math.inf
         grad_norm = float(nn.utils.clip_grad_norm_(self.agent.parameters(), max_norm))
         stats = terms.as_floats()
         # Checked after backward so every rank reaches the same verdict (DDP averaged the grads).
         check_finite(self.updates, self.frames, self.last_ckpt, grad_norm=grad_norm, **stats)
         self.optimizer.step()
+        timer.lap("optimizer")
         stats["grad_norm"] = grad_norm
 
         # Episode statistics summed over ranks, so the logged SR/SPL cover every rank's envs.
@@ -315,6 +373,8 @@ class BatchedTrainer:
         }
         if self._loss_n:
             row.update({k: v / self._loss_n for k, v in self._loss_sums.items()})
+        self.timer.lap("other")
+        row.update(self.timer.pop())  # seconds per phase since the previous row
         self._t_log, self._frames_log = now, self.frames
         return row
 

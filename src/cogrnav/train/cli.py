@@ -16,6 +16,9 @@ import sys
 
 import tyro
 
+from cogrnav.commonsense.prior import PriorError
+from cogrnav.errors import EXIT_DATA, EXIT_DIVERGED, EXIT_USAGE, DataError, UsageError, message_of
+from cogrnav.offline.errors import DatasetError
 from cogrnav.train.common import TrainingDiverged
 from cogrnav.train.config import PRESETS, TrainConfig, preset
 
@@ -38,6 +41,8 @@ def _explicit_fields(argv: list[str]) -> set[str]:
             if name.startswith("no_"):
                 name = name[3:]
             out.add(name)
+            if "." in name:  # --model.state-norm -> also the nested config's field "model"
+                out.add(name.split(".", 1)[0])
     return out
 
 
@@ -45,9 +50,9 @@ def parse(argv: list[str]) -> TrainConfig:
     """Parse flags on top of the named preset (``--preset smoke|quick|paper``)."""
     name = _preset_name(argv)
     if name is not None and name not in PRESETS:
-        raise SystemExit(
-            f"cogrnav train: unknown --preset {name!r}; choose one of {sorted(PRESETS)}"
-        )
+        raise UsageError(f"unknown --preset {name!r}; choose one of {sorted(PRESETS)}")
+    if any(a == "--model.variant" or a.startswith("--model.variant=") for a in argv):
+        raise UsageError("the model variant is chosen with --variant, not --model.variant")
     base = preset(name) if name else TrainConfig()
     return tyro.cli(
         TrainConfig,
@@ -58,16 +63,37 @@ def parse(argv: list[str]) -> TrainConfig:
     )
 
 
+# Flags that only make sense in one mode (a conflicting flag is an error, not silently ignored).
+PR_ONLY = ("teacher_variant", "teacher_select")
+NOT_IN_PR = ("teacher",)
+
+
+def check_mode_flags(pr_mode: bool, explicit: set[str]) -> None:
+    """Reject flags of the other mode: ``train pr --teacher`` (PR trains its own teacher) and
+    ``train --teacher-select`` without ``pr``."""
+    bad = [n for n in (NOT_IN_PR if pr_mode else PR_ONLY) if n in explicit]
+    if bad:
+        flags = ", ".join("--" + n.replace("_", "-") for n in bad)
+        if pr_mode:
+            raise UsageError(
+                f"`cogrnav train pr` trains its own teacher in stage 1; {flags} conflicts with it. "
+                f"To distil from an existing teacher run `cogrnav train --teacher RUN` (no `pr`)"
+            )
+        raise UsageError(f"{flags} only applies to `cogrnav train pr`")
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Exit codes: 0 done, 1 data error (dataset, prior, run files), 2 usage error, 3 diverged."""
     argv = list(sys.argv[1:] if argv is None else argv)
     pr_mode = bool(argv) and argv[0] == "pr"
     if pr_mode:
         argv = argv[1:]
-    cfg = parse(argv)
-    explicit = _explicit_fields(argv)
     from cogrnav.train.launch import train, train_pr
 
     try:
+        cfg = parse(argv)
+        explicit = _explicit_fields(argv)
+        check_mode_flags(pr_mode, explicit)
         if pr_mode:
             res = train_pr(cfg, explicit)
             print(f"PR done: teacher {res['teacher']}; student {res['stage2']['checkpoint']}")
@@ -75,10 +101,16 @@ def main(argv: list[str] | None = None) -> int:
             train(cfg, explicit)
     except TrainingDiverged as e:
         print(f"cogrnav train: {e}", file=sys.stderr)
-        return 3
-    except (ValueError, FileNotFoundError, FileExistsError) as e:
-        print(f"cogrnav train: {e}", file=sys.stderr)
-        return 2
+        return EXIT_DIVERGED
+    except (UsageError, FileExistsError) as e:
+        print(f"cogrnav train: error: {message_of(e)}", file=sys.stderr)
+        return EXIT_USAGE
+    except (DatasetError, DataError, PriorError, OSError) as e:
+        print(f"cogrnav train: error: {message_of(e)}", file=sys.stderr)
+        return EXIT_DATA
+    except ValueError as e:  # a bad value found after parsing (e.g. an unknown variant)
+        print(f"cogrnav train: error: {e}", file=sys.stderr)
+        return EXIT_USAGE
     return 0
 
 

@@ -13,8 +13,42 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+from cogrnav.errors import UsageError
+from cogrnav.models.config import ModelConfig
+
 Trainer = Literal["batched", "a3c"]
 TeacherSelect = Literal["val", "test", "last"]
+
+# (field, lowest allowed value, None allowed) of every count / size / interval / weight field.
+_RANGES: tuple[tuple[str, float, bool], ...] = (
+    ("num_envs", 1, False),
+    ("workers", 1, False),
+    ("rollout", 1, False),
+    ("max_episode_steps", 1, False),
+    ("total_frames", 1, False),
+    ("total_episodes", 1, True),
+    ("checkpoint_every", 1, False),
+    ("log_every", 1, False),
+    ("keep_checkpoints", 0, False),
+    ("threads", 1, True),
+    ("eval_episodes", 1, True),
+    ("eval_max_steps", 1, True),
+    ("hidden_dim", 1, True),
+    ("state_dim", 1, True),
+    ("target_embed_dim", 0, True),
+    ("imitation_frames", 0, False),
+    ("imitation_coef", 0, False),
+    ("entropy_coef", 0, False),
+    ("actor_coef", 0, False),
+    ("value_coef", 0, False),
+    ("distill_coef", 0, False),
+)
+
+
+def _model_variants() -> tuple[str, ...]:
+    from cogrnav.models.config import VARIANTS
+
+    return VARIANTS
 
 
 @dataclass
@@ -31,8 +65,16 @@ class TrainConfig:
     """Dataset split whose scenes are trained on."""
 
     variant: str = "cogr_tvd"
-    """Model preset (``cogrnav.models.ModelConfig.preset``): baseline, cogr, cogr_tvd, gal_tvd. In
-    ``pr`` mode this is the stage-2 (commonsense-guided) student."""
+    """Model variant (``cogrnav.models.ModelConfig.preset``): baseline (Table I row 1, the DOA
+    lineage's detection FC + concatenation), gal_concat (GAL + concatenation), cogr, cogr_tvd,
+    gal_tvd. In ``pr`` mode this is the stage-2 (commonsense-guided) student. Sets
+    ``model.variant``."""
+
+    model: ModelConfig = field(default_factory=ModelConfig)
+    """Every switch of the agent model (``cogrnav.models.ModelConfig``), e.g.
+    ``--model.target-detection False --model.state-norm False --model.glove-file
+    glove.6B.300d.txt --model.learned-qk False --model.gal-layers 3 --model.tvd-heads 8``.
+    Recorded resolved in config.json, run.json and every checkpoint."""
 
     prior: Path | None = None
     """Co-occurrence prior file (``cogrnav commonsense``); required by the COGR variants. The
@@ -108,14 +150,14 @@ class TrainConfig:
     """Clip the global gradient norm to this value (<= 0 disables)."""
 
     hidden_dim: int | None = None
-    """Override ``ModelConfig.hidden_dim`` (LSTM size; 512 in the paper); None keeps the preset."""
+    """Short for ``--model.hidden-dim`` (LSTM size; 512 in the paper); wins over it when set."""
 
     state_dim: int | None = None
-    """Override ``ModelConfig.state_dim`` (fused state width); None keeps the preset."""
+    """Short for ``--model.state-dim`` (fused state width); wins over it when set."""
 
     target_embed_dim: int | None = None
-    """Override ``ModelConfig.target_embed_dim`` (a learned target embedding fed to the LSTM;
-    0 = the paper's input); None keeps the preset."""
+    """Short for ``--model.target-embed-dim`` (a learned target embedding fed to the LSTM; 0 = the
+    paper's input); wins over it when set."""
 
     seed: int = 0
     """Seed of python/numpy/torch RNGs and of the env samplers (rank / worker offsets added)."""
@@ -125,6 +167,11 @@ class TrainConfig:
 
     threads: int | None = None
     """torch intra-op threads of the trainer process (None: torch default). A3C workers use 1."""
+
+    amp: Literal["auto", "off", "bf16"] = "auto"
+    """Batched trainer: run the model under bf16 autocast. ``auto`` = bf16 where the hardware has
+    bf16 matrix units (Intel AMX / AVX512-BF16 CPUs, bf16-capable GPUs), else float32; ``off`` =
+    float32 everywhere. Parameters, optimizer and losses stay float32 (docs/training.md)."""
 
     checkpoint_every: int = 50_000
     """Write a checkpoint every this many frames (and always at the end)."""
@@ -145,7 +192,13 @@ class TrainConfig:
     """Show the rich progress bar (frames, frames/s, episodes, SR, SPL, ETA)."""
 
     resume: bool = False
-    """Continue the run in ``out`` from its latest checkpoint (exact for the batched trainer)."""
+    """Continue the run in ``out`` from its latest checkpoint (exact for the batched trainer).
+    ``cogrnav train --out R --resume`` alone is enough: the rest comes from ``R/config.json``.
+    An error when ``out`` holds no run."""
+
+    force: bool = False
+    """Write into an existing non-empty ``--out`` folder that is not a cogrnav run (refused
+    otherwise, so that a typo cannot replace or append to the user's files)."""
 
     preset: str = "custom"
     """Name of the preset the config started from (recorded for the report)."""
@@ -153,26 +206,41 @@ class TrainConfig:
     tags: dict[str, str] = field(default_factory=dict)
     """Free-form labels copied into run.json (e.g. table row names)."""
 
+    def __post_init__(self) -> None:
+        # model.variant follows --variant (PR's stages replace ``variant`` and rebuild the config).
+        if self.model.variant != self.variant and self.variant in _model_variants():
+            self.model = dataclasses.replace(self.model, variant=self.variant)  # type: ignore[arg-type]
+
     def validate(self) -> None:
-        """Raise ValueError naming the field and the fix."""
+        """Raise :class:`~cogrnav.errors.UsageError` (a ValueError) naming the field and the fix."""
         if str(self.data) in ("", "."):
-            raise ValueError("TrainConfig.data: pass --data DIR, the offline dataset root")
+            raise UsageError("TrainConfig.data: pass --data DIR, the offline dataset root")
         if self.trainer not in ("batched", "a3c"):
-            raise ValueError(f"TrainConfig.trainer={self.trainer!r}: use 'batched' or 'a3c'")
+            raise UsageError(f"TrainConfig.trainer={self.trainer!r}: use 'batched' or 'a3c'")
         if self.trainer == "a3c" and self.imitation_coef > 0:
-            raise ValueError(
+            raise UsageError(
                 "TrainConfig.imitation_coef > 0 is supported by the batched trainer only; "
                 "pass --imitation-coef 0 with --trainer a3c"
             )
-        for name in ("num_envs", "workers", "rollout", "max_episode_steps", "total_frames"):
-            if getattr(self, name) <= 0:
-                raise ValueError(f"TrainConfig.{name} must be > 0, got {getattr(self, name)}")
-        if self.total_episodes is not None and self.total_episodes <= 0:
-            raise ValueError("TrainConfig.total_episodes must be > 0 or None")
+        # Every count / size is range-checked: a 0 interval would loop forever (issue 15).
+        for name, low, none_ok in _RANGES:
+            if not hasattr(self, name):
+                continue  # a field moved elsewhere (e.g. into a nested model config)
+            v = getattr(self, name)
+            if v is None and none_ok:
+                continue
+            if v is None or isinstance(v, bool) or not v >= low:
+                flag = "--" + name.replace("_", "-")
+                what = "> 0" if low == 1 else f">= {low}"
+                raise UsageError(
+                    f"TrainConfig.{name} must be {what}"
+                    + (" or unset" if none_ok else "")
+                    + f", got {v!r}; pass {flag} N with N {what}"
+                )
         if not 0.0 < self.gamma <= 1.0 or not 0.0 <= self.gae_lambda <= 1.0:
-            raise ValueError("TrainConfig.gamma must be in (0, 1] and gae_lambda in [0, 1]")
+            raise UsageError("TrainConfig.gamma must be in (0, 1] and gae_lambda in [0, 1]")
         if self.lr <= 0:
-            raise ValueError(f"TrainConfig.lr must be > 0, got {self.lr}")
+            raise UsageError(f"TrainConfig.lr must be > 0, got {self.lr}")
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able dict (paths as strings)."""
@@ -180,6 +248,7 @@ class TrainConfig:
         for k, v in d.items():
             if isinstance(v, Path):
                 d[k] = str(v)
+        d["model"] = self.model.to_dict()
         return d
 
     @classmethod
@@ -190,6 +259,12 @@ class TrainConfig:
         if unknown:
             raise ValueError(f"TrainConfig: unknown field(s) {unknown} in stored config")
         kw = dict(d)
+        if "model" in kw:
+            kw["model"] = ModelConfig.from_dict(dict(kw["model"]))
+        else:  # stored before issue 11: "baseline" then was GAL + concatenation
+            for k in ("variant", "teacher_variant"):
+                if kw.get(k) == "baseline":
+                    kw[k] = "gal_concat"
         for k in ("data", "out"):
             if k in kw:
                 kw[k] = Path(kw[k])
@@ -215,8 +290,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         workers=2,
         rollout=8,
         total_frames=400,
-        hidden_dim=32,
-        state_dim=32,
+        model=ModelConfig(hidden_dim=32, state_dim=32),
         checkpoint_every=200,
         log_every=100,
         eval_episodes=8,
@@ -229,8 +303,9 @@ PRESETS: dict[str, dict[str, Any]] = {
         num_envs=16,
         rollout=5,
         total_frames=90_000,
-        hidden_dim=128,
-        state_dim=128,
+        # Training aids of the model (off in `paper`): the target's own detection slot fed to the
+        # LSTM and a LayerNorm on the fused state (docs/paper-mapping.md items 23 and 29).
+        model=ModelConfig(hidden_dim=128, state_dim=128, target_detection=True, state_norm=True),
         # Minutes of CPU are ~1e-4 of the paper's budget: a larger step and a shortest-path
         # imitation term (off in `paper`) make such a short run learn at all. Measured (before
         # the state LayerNorm, docs/paper-mapping.md item 29): switching the term off after 60k
@@ -252,6 +327,12 @@ PRESETS: dict[str, dict[str, Any]] = {
         total_episodes=6_000_000,
         checkpoint_every=2_000_000,
         log_every=50_000,
+        # The paper's model as written (§III): 563-d node features (300-d GloVe: pass
+        # --model.glove-file glove.6B.300d.txt), Eq. (4) on the node features themselves, no
+        # target-detection input and no state LayerNorm (both aids, docs/paper-mapping.md).
+        model=ModelConfig(
+            glove_dim=300, learned_qk=False, target_detection=False, state_norm=False
+        ),
     ),
 }
 

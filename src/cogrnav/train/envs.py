@@ -30,11 +30,26 @@ def env_config(cfg: TrainConfig) -> EnvConfig:
     return EnvConfig(split=cfg.split, max_steps=cfg.max_episode_steps)
 
 
-def make_vector_env(dataset: OfflineDataset, cfg: TrainConfig, num_envs: int) -> Any:
-    """``BatchedObjectNav`` with ``num_envs`` envs (same-step autoreset; seeded by ``reset``)."""
+def make_vector_env(
+    dataset: OfflineDataset, cfg: TrainConfig, num_envs: int, observations: str = "indices"
+) -> Any:
+    """``BatchedObjectNav`` with ``num_envs`` envs (same-step autoreset; seeded by ``reset``).
+
+    ``observations="indices"`` (the trainers' default): the env returns view indices and the
+    features come from a resident :func:`feature_store`."""
+    import dataclasses
+
     from cogrnav.envs.vector import BatchedObjectNav
 
-    return BatchedObjectNav(dataset, num_envs, env_config(cfg))
+    ecfg = dataclasses.replace(env_config(cfg), observations=observations)  # type: ignore[arg-type]
+    return BatchedObjectNav(dataset, num_envs, ecfg)
+
+
+def feature_store(env: Any, device: Any, dtype: str = "float16", progress: bool = False) -> Any:
+    """The resident :class:`~cogrnav.envs.features.FeatureStore` of a batched env's scenes."""
+    from cogrnav.envs.features import FeatureStore
+
+    return FeatureStore.for_env(env, dtype=dtype, device=device, progress=progress)  # type: ignore[arg-type]
 
 
 def make_single_env(dataset: OfflineDataset, cfg: TrainConfig) -> Any:

@@ -10,6 +10,7 @@ import os
 from pathlib import Path
 from typing import Any
 
+from cogrnav.train.aids import aids_footnote, run_aids
 from cogrnav.train.common import TrainingDiverged
 from cogrnav.train.config import TrainConfig
 from cogrnav.train.run import RunDir, git_hash, now_iso, read_run_info, system_info
@@ -22,7 +23,32 @@ RESUME_OVERRIDES: tuple[str, ...] = (
     "device",
     "threads",
     "resume",
+    "force",
 )
+# Stored paths a resumed run takes from the command line only when the stored one is gone (the
+# dataset or prior was moved); otherwise the stored path wins.
+RESUME_PATHS: tuple[str, ...] = ("data", "prior", "teacher")
+
+
+def is_run_folder(out: Path) -> bool:
+    """Whether ``out`` holds a cogrnav training run (a config, run record or checkpoints)."""
+    out = Path(out)
+    return (
+        (out / "config.json").is_file()
+        or (out / "run.json").is_file()
+        or (out / "checkpoints").is_dir()
+    )
+
+
+def absolute_paths(cfg: TrainConfig) -> TrainConfig:
+    """``cfg`` with its data / out / prior / teacher paths made absolute (stored in config.json,
+    so that ``--resume`` and ``cogrnav select`` work from any working directory)."""
+    over: dict[str, Any] = {}
+    for name in ("data", "out", "prior", "teacher"):
+        v = getattr(cfg, name)
+        if v is not None and str(v) not in ("", "."):
+            over[name] = Path(v).expanduser().absolute()
+    return dataclasses.replace(cfg, **over)
 
 
 def merge_for_resume(
@@ -42,6 +68,11 @@ def merge_for_resume(
         new, old = getattr(given, name), getattr(stored, name)
         if name in RESUME_OVERRIDES:
             over[name] = new
+        elif name in RESUME_PATHS and new is not None and str(new) not in ("", "."):
+            if old is None or not Path(old).exists() or Path(new).absolute() == Path(old):
+                over[name] = new  # the stored path is gone: the command line says where it went
+            elif new != old:
+                ignored.append(name)
         elif new != old and name not in ("out", "preset"):
             ignored.append(name)
     over["resume"] = True
@@ -69,6 +100,9 @@ def _run_info(cfg: TrainConfig, trainer: Any) -> dict[str, Any]:
         "git": git_hash(),
         "system": system_info(),
         "model_build": getattr(trainer, "model_build", None),
+        "aids": run_aids(
+            cfg, getattr(trainer, "model_build", None), getattr(trainer, "prior_provenance", None)
+        ),
     }
 
 
@@ -76,23 +110,50 @@ def train(cfg: TrainConfig, explicit: set[str] | None = None, echo: bool = True)
     """Train one run into ``cfg.out``; returns the final counters (frames, episodes, checkpoint).
 
     Raises :class:`TrainingDiverged` on NaN/inf (the last good checkpoint stays intact).
+    With ``resume`` the stored ``out/config.json`` is loaded *before* validating, so
+    ``cogrnav train --out R --resume`` needs no other flag; a resume without a run there is a
+    :class:`~cogrnav.errors.UsageError`.
     """
-    cfg.validate()
+    from cogrnav.errors import DataError, UsageError, check_out_dir
+    from cogrnav.train.checkpoint import latest_checkpoint
+
     out = Path(cfg.out)
-    if cfg.resume and (out / "config.json").is_file():
-        stored = TrainConfig.load(out / "config.json")
+    if cfg.resume:
+        if not (out / "config.json").is_file():
+            raise UsageError(
+                f"--resume: {out} holds no cogrnav run (no config.json); drop --resume to start "
+                f"a new run there, or pass the --out of the run to continue"
+            )
+        try:
+            stored = TrainConfig.load(out / "config.json")
+        except (ValueError, TypeError, OSError) as e:
+            raise DataError(f"{out / 'config.json'}: cannot be read ({e})") from None
         cfg, ignored = merge_for_resume(stored, cfg, explicit)
+        cfg = dataclasses.replace(cfg, out=out)
     else:
         ignored = []
-        if (
-            (out / "checkpoints").is_dir()
-            and any((out / "checkpoints").iterdir())
-            and not cfg.resume
-        ):
+        check_out_dir(out, cfg.force, is_run_folder(out))
+        if latest_checkpoint(out) is not None:
             raise FileExistsError(
                 f"run folder {out} already has checkpoints; pass --resume to continue it or choose "
                 f"another --out"
             )
+    cfg.validate()
+    cfg = absolute_paths(cfg)
+    for name in ("data", "prior", "teacher"):
+        v = getattr(cfg, name)
+        if v is not None and not Path(v).exists():
+            flag = "--" + name
+            raise DataError(
+                f"{flag} {v} does not exist"
+                + (
+                    f" (stored in {out / 'config.json'}; if it moved, resume with {flag} NEW_PATH)"
+                    if cfg.resume
+                    else ""
+                )
+            )
+    out = Path(cfg.out)
+    fresh = latest_checkpoint(out) is None
 
     if cfg.trainer == "batched":
         from cogrnav.train.builder import resolve_device
@@ -110,6 +171,8 @@ def train(cfg: TrainConfig, explicit: set[str] | None = None, echo: bool = True)
         shutdown = None  # type: ignore[assignment]
 
     run = RunDir(out, is_main=info.is_main, echo=echo)
+    if fresh:
+        run.resume_at(0)  # a fresh start: forget metrics rows of a dead run that never checkpointed
     try:
         if ignored:
             run.log.info(
@@ -131,10 +194,13 @@ def train(cfg: TrainConfig, explicit: set[str] | None = None, echo: bool = True)
             from cogrnav.train.a3c import A3CTrainer
 
             trainer = A3CTrainer(cfg, run)
+        info_now = _run_info(cfg, trainer)
+        run.log.info(aids_footnote([info_now["aids"]]))
         run.write_run_info(
             {
-                **_run_info(cfg, trainer),
+                **info_now,
                 "status": "running",
+                "error": None,
                 "started": now_iso(),
                 "pid": os.getpid(),
             }
@@ -156,6 +222,14 @@ def train(cfg: TrainConfig, explicit: set[str] | None = None, echo: bool = True)
             f"{result['fps']:.0f} frames/s; checkpoint {result['checkpoint']}"
         )
         return result
+    except (TrainingDiverged, KeyboardInterrupt):
+        raise  # run.json already says diverged / interrupted
+    except BaseException as e:
+        # Any other crash (in the trainer's constructor, a step, a checkpoint write, close()).
+        run.write_run_info(
+            {"status": "failed", "error": f"{type(e).__name__}: {e}", "ended": now_iso()}
+        )
+        raise
     finally:
         run.close()
         if shutdown is not None:
@@ -204,7 +278,27 @@ def train_pr(
             f"TrainConfig.teacher_variant={cfg.teacher_variant!r}: PR's teacher must be commonsense-free "
             f"(gal_tvd or baseline)"
         )
+    from cogrnav.errors import UsageError, check_out_dir
+
     out = Path(cfg.out)
+    ours = (out / "pr.json").is_file() or (out / "stage1").is_dir() or (out / "stage2").is_dir()
+    if cfg.resume and not ours:
+        raise UsageError(
+            f"--resume: {out} holds no PR run (no stage1/); drop --resume to start one there"
+        )
+    check_out_dir(out, cfg.force or cfg.resume, ours)
+    if cfg.resume:
+        # `cogrnav train pr --out R --resume` alone: the dataset and prior come from the stages.
+        over: dict[str, Any] = {}
+        for stage in ("stage2", "stage1"):
+            if (out / stage / "config.json").is_file():
+                st = TrainConfig.load(out / stage / "config.json")
+                if str(cfg.data) in ("", ".") and "data" not in over:
+                    over["data"] = st.data
+                if cfg.prior is None and st.prior is not None and "prior" not in over:
+                    over["prior"] = st.prior
+        cfg = dataclasses.replace(cfg, **over)
+    cfg.validate()
     s1 = dataclasses.replace(cfg, variant=cfg.teacher_variant, teacher=None, out=out / "stage1")
     r1: dict[str, Any]
     if cfg.resume and read_run_info(s1.out).get("status") == "done":

@@ -68,13 +68,33 @@ class Policy:
     start), is zeroed before the step. A change of B starts fresh.
     """
 
+    observations = "indices"
+    """The evaluator may run the env in ``observations="indices"`` mode: :meth:`bind` then builds
+    (or reuses) the resident feature store and :meth:`logits` gathers from it."""
+
     def __init__(
-        self, agent: Agent, device: str | torch.device = "cpu", info: dict[str, Any] | None = None
+        self,
+        agent: Agent,
+        device: str | torch.device = "cpu",
+        info: dict[str, Any] | None = None,
+        amp: torch.dtype | None = None,
     ):
         self.agent = agent
         self.device = torch.device(device)
         self.info = info or {}
         self.hidden: Hidden | None = None
+        self.amp = amp  # autocast dtype (None: float32, the reference evaluation)
+        self.store: Any = None
+
+    def bind(self, env: Any) -> None:
+        """Attach to a batched env; in ``indices`` mode gather its scenes' resident features."""
+        self.hidden = None
+        self.store = None
+        if getattr(env, "indices", False):
+            from cogrnav.envs.features import cached_store
+            from cogrnav.precision import store_dtype
+
+            self.store = cached_store(env, store_dtype(self.amp), self.device)
 
     @property
     def variant(self) -> str:
@@ -91,7 +111,15 @@ class Policy:
         self, obs: Mapping[str, Any], done_mask: np.ndarray | Tensor | None = None
     ) -> Tensor:
         """Action logits (B, 6) for one step (advances the recurrent state)."""
-        t = obs_to_torch(obs, self.device)
+        if "view" in obs:
+            if self.store is None:
+                raise RuntimeError(
+                    "Policy: an observations='indices' batch needs bind(env) first (the store)"
+                )
+            dtype = self.store.dtype if self.amp is not None else torch.float32
+            t = self.store.observe(obs, dtype)
+        else:
+            t = obs_to_torch(obs, self.device)
         b = int(t["target"].shape[0])
         if self.hidden is None or self.hidden[0].shape[0] != b:
             self.hidden = self.agent.initial_state(b, self.device)
@@ -99,8 +127,11 @@ class Policy:
         if done_mask is not None:
             start = start | torch.as_tensor(np.asarray(done_mask), device=self.device).bool()
         self.hidden = reset_hidden(self.hidden, start)
-        logits, _, self.hidden = self.agent(t, self.hidden)
-        return logits
+        from cogrnav.precision import autocast
+
+        with autocast(self.device, self.amp):
+            logits, _, self.hidden = self.agent(t, self.hidden)
+        return logits.float()
 
     def act(
         self, obs: Mapping[str, Any], done_mask: np.ndarray | Tensor | None = None

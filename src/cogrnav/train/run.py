@@ -136,10 +136,20 @@ def truncate_metrics(path: Path, frames: int) -> None:
     """Drop metric rows logged after ``frames`` (a resumed run re-logs them identically)."""
     if not path.is_file():
         return
+
+    def logged_by_then(ln: str) -> bool:
+        try:
+            row = json.loads(ln)
+        except json.JSONDecodeError:
+            return False  # a line cut by a kill (or not ours: --force)
+        return (
+            isinstance(row, dict) and isinstance(row.get("frames"), int) and row["frames"] <= frames
+        )
+
     keep = [
         ln
-        for ln in path.read_text().splitlines()
-        if ln.strip() and json.loads(ln)["frames"] <= frames
+        for ln in path.read_text(errors="replace").splitlines()
+        if ln.strip() and logged_by_then(ln)
     ]
     path.write_text("".join(ln + "\n" for ln in keep))
 

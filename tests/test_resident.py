@@ -1,0 +1,167 @@
+"""Resident features (``observations="indices"`` + FeatureStore): equal to the full-observation
+env step for step, in RAM and memory-mapped; the evaluator and the trainer on that path."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from tests.datasets import write_dataset
+
+from cogrnav.envs.core import EnvConfig
+from cogrnav.envs.episodes import make_episode_list
+from cogrnav.envs.features import FeatureStore, cached_store, clear_cache, view_bytes
+from cogrnav.envs.vector import BatchedObjectNav
+from cogrnav.evaluate.agents import OracleAgent, RandomAgent
+from cogrnav.evaluate.runner import evaluate
+from cogrnav.models import ModelConfig, build_agent
+from cogrnav.models.init import pointwise
+from cogrnav.offline import OfflineDataset
+from cogrnav.precision import resolve_amp, store_dtype
+from cogrnav.train.policy import Policy
+
+
+@pytest.fixture(scope="module")
+def root(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return write_dataset(tmp_path_factory.mktemp("tiny"), images=False)
+
+
+def _pair(root: Path, b: int, **kw: object) -> tuple[BatchedObjectNav, BatchedObjectNav]:
+    full = BatchedObjectNav(root, b, EnvConfig(split="train", **kw))  # type: ignore[arg-type]
+    idx = BatchedObjectNav(root, b, EnvConfig(split="train", observations="indices", **kw))  # type: ignore[arg-type]
+    return full, idx
+
+
+def _assert_same_obs(full: dict[str, np.ndarray], got: dict[str, torch.Tensor]) -> None:
+    assert set(full) == set(got)
+    for k, v in full.items():
+        assert tuple(got[k].shape) == v.shape, k
+        np.testing.assert_array_equal(got[k].numpy(), v, err_msg=k)
+
+
+@pytest.mark.parametrize("mmap", [False, True])
+def test_indices_env_equals_full_env(root: Path, tmp_path: Path, mmap: bool) -> None:
+    """Same seed and actions: identical rewards, flags, records and gathered observations."""
+    b = 7
+    full, idx = _pair(root, b)
+    store = FeatureStore(idx.arrays, mmap_dir=tmp_path / "pack" if mmap else None)
+    assert store.num_views == int(idx.transitions.shape[0])
+    of, _ = full.reset(seed=11)
+    oi, _ = idx.reset(seed=11)
+    assert set(oi) == {"view", "target", "target_category", "prev_action"}
+    rng = np.random.default_rng(0)
+    n_eps = 0
+    for _ in range(200):
+        _assert_same_obs(of, store.observe(oi))
+        a = rng.integers(0, 6, size=b)
+        of, rf, tf, trf, inf = full.step(a)
+        oi, ri, ti, tri, ini = idx.step(a)
+        np.testing.assert_array_equal(rf, ri)
+        np.testing.assert_array_equal(tf, ti)
+        np.testing.assert_array_equal(trf, tri)
+        assert inf["episodes"] == ini["episodes"]
+        np.testing.assert_array_equal(inf["first"], ini["first"])
+        n_eps += len(ini["episodes"])
+    assert n_eps > 20  # the comparison covered many autoresets
+    assert idx.single_observation_space.contains({k: v[0] for k, v in oi.items()})
+
+
+def test_store_visual_is_channels_last_view(root: Path) -> None:
+    _, idx = _pair(root, 3)
+    store = FeatureStore(idx.arrays)
+    out = store.gather(torch.tensor([0, 5, 2]))
+    v = out["visual"]
+    assert tuple(v.shape) == (3, 512, 7, 7) and v.dtype == torch.float32
+    assert v.is_contiguous(memory_format=torch.channels_last) and not v.is_contiguous()
+    # float16 store -> float32 gather is exact (the dataset is float16 on disk).
+    sc = idx.arrays[0].scene
+    np.testing.assert_array_equal(v[0].numpy(), sc.resnet()[0].astype(np.float32))
+    assert store.nbytes == store.num_views * view_bytes(store.num_categories)
+
+
+def test_bf16_store_matches_autocast_rounding(root: Path) -> None:
+    _, idx = _pair(root, 2)
+    s16 = FeatureStore(idx.arrays, "float16")
+    sbf = FeatureStore(idx.arrays, "bfloat16")
+    views = torch.arange(4)
+    a = s16.gather(views)["visual"].to(torch.bfloat16)  # what autocast would feed the GEMM
+    b = sbf.gather(views, torch.bfloat16)["visual"]
+    assert b.dtype == torch.bfloat16 and torch.equal(a, b)
+
+
+def test_mmap_pack_is_reused(root: Path, tmp_path: Path) -> None:
+    _, idx = _pair(root, 2)
+    s1 = FeatureStore(idx.arrays, mmap_dir=tmp_path)
+    manifest = s1.pack_dir / "manifest.json"
+    stamp = manifest.stat().st_mtime_ns
+    s2 = FeatureStore(idx.arrays, mmap_dir=tmp_path)
+    assert s2.pack_dir == s1.pack_dir and manifest.stat().st_mtime_ns == stamp
+    assert json.loads(manifest.read_text())["scenes"] == idx.scene_names
+    v = torch.arange(s1.num_views)
+    for k, t in s1.gather(v).items():
+        assert torch.equal(t, s2.gather(v)[k]), k
+
+
+def test_pointwise_is_layout_independent() -> None:
+    conv = torch.nn.Conv2d(512, 64, 1)
+    x = torch.randn(3, 512, 7, 7)
+    ref = conv(x).flatten(2).transpose(1, 2)
+    cl = x.contiguous(memory_format=torch.channels_last)
+    torch.testing.assert_close(pointwise(conv, x), ref, rtol=1e-5, atol=1e-5)
+    assert torch.equal(pointwise(conv, x), pointwise(conv, cl))
+
+
+def _policy(root: Path, variant: str = "cogr_tvd") -> Policy:
+    ds = OfflineDataset(root)
+    fam = ds.family
+    torch.manual_seed(0)
+    cfg = ModelConfig.preset(variant, hidden_dim=32, state_dim=32)
+    prior = torch.rand(len(fam.targets), len(fam.categories))
+    glove = torch.randn(len(fam.categories), cfg.glove_dim)
+    t2c = torch.tensor([fam.category_index(t) for t in fam.targets])
+    agent = build_agent(cfg, prior, glove, t2c).eval()
+    return Policy(agent)
+
+
+@pytest.mark.parametrize("variant", ["cogr_tvd", "cogr", "gal_tvd"])
+def test_evaluator_records_identical_on_both_paths(root: Path, variant: str) -> None:
+    """The resident evaluator gives exactly today's per-episode records (float32)."""
+    clear_cache()
+    ds = OfflineDataset(root)
+    eps = make_episode_list(ds, "test", per_room_type=6)
+    pol = _policy(root, variant)
+    full = evaluate(ds, "test", pol, episodes=eps, num_envs=5, progress=False,
+                    config=EnvConfig.for_eval("test"))  # fmt: skip
+    fast = evaluate(ds, "test", pol, episodes=eps, num_envs=5, progress=False)
+    assert len(full) == len(eps) and full == fast
+
+
+def test_reference_agents_skip_features(root: Path) -> None:
+    ds = OfflineDataset(root)
+    eps = make_episode_list(ds, "test", per_room_type=4)
+    for agent in (RandomAgent(0), OracleAgent()):
+        assert agent.observations == "indices"
+        recs = evaluate(ds, "test", agent, episodes=eps, num_envs=3, progress=False)
+        ref = evaluate(ds, "test", type(agent)() if isinstance(agent, OracleAgent) else RandomAgent(0),
+                       episodes=eps, num_envs=3, progress=False, config=EnvConfig.for_eval("test"))  # fmt: skip
+        assert recs == ref
+
+
+def test_cached_store_reused_and_bounded(root: Path) -> None:
+    clear_cache()
+    _, idx = _pair(root, 2)
+    a = cached_store(idx)
+    assert cached_store(idx) is a
+    assert cached_store(idx, "bfloat16") is not a
+
+
+def test_amp_resolution() -> None:
+    assert resolve_amp("off", "cpu") is None
+    assert resolve_amp("bf16", "cpu") == torch.bfloat16
+    assert resolve_amp("auto", "cpu") in (None, torch.bfloat16)
+    assert store_dtype(torch.bfloat16) == "bfloat16" and store_dtype(None) == "float16"
+    with pytest.raises(ValueError, match="--amp"):
+        resolve_amp("fp8", "cpu")

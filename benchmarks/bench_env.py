@@ -1,8 +1,9 @@
-"""Env throughput: transitions per second (with observation gathering), single gym env vs the
-batched numpy env at B = 1, 16, 64, 256.
+"""Env throughput, side by side in one run: the single gym env, the batched env returning full
+observations, the batched env returning view indices (``observations="indices"``), and the
+resident feature store's gather (observations/s, float32 and bf16).
 
     python benchmarks/bench_env.py                      # on a tiny generated dataset
-    python benchmarks/bench_env.py --data data/quick --seconds 5
+    python benchmarks/bench_env.py --data data/quick --seconds 3
 
 Random actions; finished episodes reset (the single env by ``reset()``, the batched one by its
 same-step autoreset), so reset cost is included.
@@ -36,7 +37,11 @@ class BenchConfig:
     split: str = "train"
     """split whose scenes are sampled"""
     batch_sizes: tuple[int, ...] = (1, 16, 64, 256)
-    """batched env sizes"""
+    """batched env sizes (full observations)"""
+    index_batch_sizes: tuple[int, ...] = (16, 256, 1024, 4096)
+    """batched env sizes in ``observations="indices"`` mode"""
+    gather_batch_sizes: tuple[int, ...] = (256, 1024)
+    """batch sizes of the feature-store gather measurement"""
     seconds: float = 2.0
     """time per measurement"""
     obs_features: bool = True
@@ -69,7 +74,7 @@ def _bench_single(ds: OfflineDataset, cfg: BenchConfig) -> float:
     return n / (time.perf_counter() - t0)
 
 
-def _bench_batched(ds: OfflineDataset, cfg: BenchConfig, B: int) -> float:
+def _bench_batched(ds: OfflineDataset, cfg: BenchConfig, B: int, indices: bool = False) -> float:
     env = BatchedObjectNav(
         ds,
         B,
@@ -78,6 +83,7 @@ def _bench_batched(ds: OfflineDataset, cfg: BenchConfig, B: int) -> float:
             max_steps=cfg.max_steps,
             obs_features=cfg.obs_features,
             float32_cache=cfg.float32_cache,
+            observations="indices" if indices else "full",
         ),
     )
     rng = np.random.default_rng(0)
@@ -88,6 +94,32 @@ def _bench_batched(ds: OfflineDataset, cfg: BenchConfig, B: int) -> float:
         env.step(rng.integers(0, 6, size=B))
         n += B
     return n / (time.perf_counter() - t0)
+
+
+def _bench_gather(ds: OfflineDataset, cfg: BenchConfig) -> Table:
+    """Observations/s gathered from the resident store (random views, one read per field)."""
+    import torch
+
+    from cogrnav.envs.features import FeatureStore
+
+    torch.set_num_threads(1)
+    env = BatchedObjectNav(ds, 1, EnvConfig(split=cfg.split, observations="indices"))
+    table = Table(title="FeatureStore.gather: observations/s (1 thread)")
+    for col in ("store", "out dtype", "B", "observations/s"):
+        table.add_column(col, justify="right")
+    for store_dtype, out in (("float16", torch.float32), ("bfloat16", torch.bfloat16)):
+        store = FeatureStore.for_env(env, dtype=store_dtype)  # type: ignore[arg-type]
+        g = torch.Generator().manual_seed(0)
+        for B in cfg.gather_batch_sizes:
+            views = [torch.randint(store.num_views, (B,), generator=g) for _ in range(8)]
+            store.gather(views[0], out)
+            n, t0 = 0, time.perf_counter()
+            while time.perf_counter() - t0 < cfg.seconds:
+                store.gather(views[n % 8], out)
+                n += 1
+            rate = n * B / (time.perf_counter() - t0)
+            table.add_row(store_dtype, str(out).replace("torch.", ""), str(B), f"{rate:,.0f}")
+    return table
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -116,7 +148,14 @@ def main(argv: list[str] | None = None) -> int:
     for B in cfg.batch_sizes:
         r = _bench_batched(ds, cfg, B)
         table.add_row("BatchedObjectNav", str(B), f"{r:,.0f}", f"{r / B:,.0f}", f"{r / single:.1f}")
+    for B in cfg.index_batch_sizes:
+        r = _bench_batched(ds, cfg, B, indices=True)
+        table.add_row(
+            "BatchedObjectNav (indices)", str(B), f"{r:,.0f}", f"{r / B:,.0f}", f"{r / single:.1f}"
+        )
     Console().print(table)
+    if cfg.obs_features:
+        Console().print(_bench_gather(ds, cfg))
     if tmp is not None:
         tmp.cleanup()
     return 0

@@ -61,11 +61,12 @@ def _tiny_dataset(tmp: Path) -> Path:
 
 
 def _uniform_prior(data: Path, out: Path) -> Path:
-    from cogrnav.commonsense.prior import Prior
+    from cogrnav.commonsense.prior import save_prior, uniform_prior
     from cogrnav.offline.reader import OfflineDataset
 
     fam = OfflineDataset(data).family
-    return Prior.uniform(fam.targets, fam.categories).save(out)
+    save_prior(uniform_prior(list(fam.targets), list(fam.categories)), out)
+    return out
 
 
 def run(cfg: BenchConfig) -> list[dict[str, Any]]:
@@ -133,7 +134,9 @@ def main(argv: list[str] | None = None) -> int:
         t.add_column(c)
     for r in rows:
         if r["trainer"] == "batched":
-            setting = f"{r['num_envs']} envs, {r['threads']} thread(s), amp {r['amp']}, H {r['hidden']}"
+            setting = (
+                f"{r['num_envs']} envs, {r['threads']} thread(s), amp {r['amp']}, H {r['hidden']}"
+            )
         else:
             setting = f"{r['workers']} workers x 1 thread, H {r['hidden']}"
         x = f"{r['x_a3c']:.1f}" if "x_a3c" in r else "-"

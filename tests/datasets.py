@@ -77,8 +77,8 @@ def default_scenes() -> list[TinyScene]:
         TinyScene("FloorPlan1", "Kitchen", "train", grid, kitchen),
         TinyScene("FloorPlan201", "LivingRoom", "train", grid, living),
         TinyScene("FloorPlan21", "Kitchen", "val", grid, shifted),
-        TinyScene("FloorPlan22", "Kitchen", "test", grid, shifted[::-1]),
-        TinyScene("FloorPlan222", "LivingRoom", "test", grid, living[1:]),
+        TinyScene("FloorPlan26", "Kitchen", "test", grid, shifted[::-1]),
+        TinyScene("FloorPlan226", "LivingRoom", "test", grid, living[1:]),
     ]
 
 

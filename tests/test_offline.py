@@ -58,7 +58,7 @@ def test_meta_family_splits_room_types(root: Path) -> None:
     ds = OfflineDataset(root)
     assert ds.family is ITHOR
     assert ds.split("train") == ["FloorPlan1", "FloorPlan201"]
-    assert ds.split("test") == ["FloorPlan22", "FloorPlan222"]
+    assert ds.split("test") == ["FloorPlan26", "FloorPlan226"]
     assert ds.room_type("FloorPlan201") == "LivingRoom"
     with pytest.raises(DatasetError, match="no split 'nope'"):
         ds.split("nope")
@@ -152,10 +152,10 @@ def test_opens_lineage_real_data_layout(tmp_path: Path, root: Path) -> None:
     assert not (lin / "dataset.json").exists()
     ds = OfflineDataset(lin)
     assert ds.family.name == "ithor"
-    assert ds.split("test") == ["FloorPlan22", "FloorPlan222"] and ds.split("val") == [
+    assert ds.split("test") == ["FloorPlan226", "FloorPlan26"] and ds.split("val") == [
         "FloorPlan21"
     ]
-    assert ds.room_type("FloorPlan222") == "LivingRoom"
+    assert ds.room_type("FloorPlan226") == "LivingRoom"
     ours = OfflineDataset(root).scene("FloorPlan1")
     sc = ds.scene("FloorPlan1")
     np.testing.assert_array_equal(sc.transitions, ours.transitions)  # actions inferred from keys

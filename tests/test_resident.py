@@ -126,7 +126,7 @@ def _policy(root: Path, variant: str = "cogr_tvd") -> Policy:
     return Policy(agent)
 
 
-@pytest.mark.parametrize("variant", ["cogr_tvd", "cogr", "gal_tvd"])
+@pytest.mark.parametrize("variant", ["cogr_tvd", "cogr", "gal_tvd", "baseline", "gal_concat"])
 def test_evaluator_records_identical_on_both_paths(root: Path, variant: str) -> None:
     """The resident evaluator gives exactly today's per-episode records (float32)."""
     clear_cache()
@@ -165,3 +165,43 @@ def test_amp_resolution() -> None:
     assert store_dtype(torch.bfloat16) == "bfloat16" and store_dtype(None) == "float16"
     with pytest.raises(ValueError, match="--amp"):
         resolve_amp("fp8", "cpu")
+
+
+def test_fast_episodes_sample_valid_tasks_uniformly(root: Path) -> None:
+    """The vectorised sampler draws what the sequential one may draw, uniformly over scenes."""
+    from cogrnav.envs.episodes import valid_targets
+
+    b = 512
+    env = BatchedObjectNav(root, b, EnvConfig(split="train", observations="indices",
+                                              fast_episodes=True))  # fmt: skip
+    env.reset(seed=5)
+    rng = np.random.default_rng(1)
+    counts = np.zeros(len(env.arrays))
+    n_stats = 0
+    for _ in range(30):
+        g = env.offsets[env.sid] + env.start
+        assert (env.distance[g, env.target] > 0).all()  # reachable, not already visible
+        for s, a in enumerate(env.arrays):
+            rows = env.sid == s
+            assert set(env.target[rows].tolist()) <= set(valid_targets(a.scene, (0,)))
+            assert (a.scene.horizons[env.start[rows]] == 0).all()
+        np.add.at(counts, env.sid[env.length == 0], 1)
+        _, _, term, trunc, info = env.step(rng.integers(0, 6, size=b))
+        st = info["episode_stats"]
+        assert info["episodes"] == [] and len(st["success"]) == int((term | trunc).sum())
+        opt, n, ok = st["optimal_length"], st["length"], st["success"]
+        expect = np.where(ok, opt / np.maximum(opt, n), 0.0)
+        np.testing.assert_allclose(st["spl"], expect)
+        n_stats += len(ok)
+    assert n_stats > 1000
+    frac = counts / counts.sum()
+    np.testing.assert_allclose(frac, 1 / len(env.arrays), atol=0.03)
+
+
+def test_fast_episodes_fixed_list_mode_is_unchanged(root: Path) -> None:
+    ds = OfflineDataset(root)
+    eps = make_episode_list(ds, "test", per_room_type=5)
+    a = evaluate(ds, "test", RandomAgent(3), episodes=eps, num_envs=4, progress=False)
+    cfg = EnvConfig.for_eval("test", fast_episodes=True)
+    b = evaluate(ds, "test", RandomAgent(3), episodes=eps, num_envs=4, progress=False, config=cfg)
+    assert a == b  # fast_episodes applies to sampled (training) episodes only

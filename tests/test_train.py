@@ -254,7 +254,7 @@ def test_pr_two_stages_and_report(data: tuple[Path, Path], tmp_path: Path) -> No
     t1 = (rep / "table1.md").read_text()
     row4 = next(ln for ln in t1.splitlines() if ln.startswith("| 4 |"))
     sr = 100 * summ["test_headline"]["sr"]
-    assert f"{sr:.2f}/" in row4 and row4.endswith("| 1 |")
+    assert f"| {sr:.2f} [" in row4 and row4.endswith("| 1 |")  # mean [bootstrap interval]
     assert "Random" in (rep / "table4.md").read_text()
     assert "test-prior" in (rep / "table3.md").read_text()
     csv_rows = (rep / "table2.csv").read_text().splitlines()

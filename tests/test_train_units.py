@@ -31,7 +31,8 @@ def test_config_roundtrip_presets_and_validation(tmp_path: Path) -> None:
     cfg = preset(
         "smoke", data=Path("d"), out=tmp_path / "r", prior=Path("p.json"), tags={"row": "4"}
     )
-    assert cfg.preset == "smoke" and cfg.hidden_dim == 32 and cfg.lr == 1e-4
+    assert cfg.preset == "smoke" and cfg.model.hidden_dim == 32 and cfg.lr == 1e-4
+    assert cfg.hidden_dim is None  # the short flag is unset; the preset sizes live in .model
     cfg.save(tmp_path / "c.json")
     back = TrainConfig.load(tmp_path / "c.json")
     assert back == cfg and isinstance(back.prior, Path)

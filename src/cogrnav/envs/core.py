@@ -48,6 +48,12 @@ class EnvConfig:
     float32_cache: bool = False
     """keep per-scene features as float32 in RAM: observation gathering skips the float16 ->
     float32 conversion (about 2x faster) at twice the memory (~100 KB per viewpoint)"""
+    fast_episodes: bool = False
+    """batched env, sampled (training) mode only: start finished slots' next episodes with one
+    vectorised draw per step and report the finished episodes as arrays
+    (``infos["episode_stats"]``: success, length, optimal_length, spl, return, scene) instead of
+    record dicts. Same distribution as the sequential sampler (uniform scene, target, start),
+    a different random stream; removes the per-episode Python work (for large B / GPUs)"""
     observations: Literal["full", "indices"] = "full"
     """batched env only. ``full``: every step returns the feature arrays (the contract of
     docs/contracts.md). ``indices``: it returns the global view index ``view`` (B,) instead, and

@@ -38,7 +38,7 @@ import torch
 from torch import Tensor
 
 from cogrnav.envs.core import SceneArrays
-from cogrnav.offline.reader import DETR, RESNET, FEATURE_DIM
+from cogrnav.offline.reader import DETR, FEATURE_DIM, RESNET
 
 StoreDtype = Literal["float16", "bfloat16", "float32"]
 TORCH_DTYPES: dict[str, torch.dtype] = {
@@ -264,8 +264,8 @@ class FeatureStore:
         """
         out_dtype = dtype or torch.float32
         if self.memmaps:
-            idx = view.detach().cpu().numpy()
-            raw = {k: m[idx] for k, m in self.memmaps.items()}  # one fancy read per field
+            rows = view.detach().cpu().numpy()
+            raw = {k: m[rows] for k, m in self.memmaps.items()}  # one fancy read per field
             out: dict[str, Tensor] = {}
             for k, v in raw.items():
                 t = torch.from_numpy(np.ascontiguousarray(v))
@@ -286,8 +286,9 @@ class FeatureStore:
         """An ``observations="indices"`` batch (``view``, ``target``, ``target_category``,
         ``prev_action``; numpy or tensors) -> the full observation dict of tensors on the device."""
         small = {
-            k: torch.as_tensor(np.asarray(obs[k]) if not isinstance(obs[k], Tensor) else obs[k])
-            .to(self.device, non_blocking=True)
+            k: torch.as_tensor(np.asarray(obs[k]) if not isinstance(obs[k], Tensor) else obs[k]).to(
+                self.device, non_blocking=True
+            )
             for k in ("view", "target", "target_category", "prev_action")
         }
         out = self.gather(small["view"], dtype)

@@ -51,7 +51,7 @@ from cogrnav.envs.core import (
     observation_space,
     step_rewards,
 )
-from cogrnav.envs.episodes import Episode, sample_task
+from cogrnav.envs.episodes import Episode, sample_task, start_mask, valid_targets
 from cogrnav.envs.objectnav import as_dataset
 from cogrnav.offline.actions import DONE, NUM_ACTIONS
 from cogrnav.offline.reader import OfflineDataset
@@ -139,6 +139,66 @@ class BatchedObjectNav(VectorEnv):  # type: ignore[type-arg]
         self._next_episode = 0
         self._finished = 0
         self._rng = np.random.default_rng()
+        self.fast = bool(self.config.fast_episodes) and self.episodes is None
+        if self.fast:
+            self._build_sampler_tables()
+
+    def _build_sampler_tables(self) -> None:
+        """Flat tables for :meth:`_begin_many`: each scene's valid targets and, per (scene,
+        candidate), the slice of valid start views (the sequential sampler's rule, as arrays)."""
+        hz = self.config.start_horizons
+        cands = [valid_targets(a.scene, hz) for a in self.arrays]
+        empty = [a.name for a, c in zip(self.arrays, cands, strict=True) if not c]
+        if empty:
+            raise ValueError(f"BatchedObjectNav: no target with a valid start in {empty}")
+        S, J = len(cands), max(len(c) for c in cands)
+        self._n_cand = np.array([len(c) for c in cands], np.int64)  # (S,)
+        self._cand = np.zeros((S, J), np.int64)  # (S, J) target index of candidate j
+        self._start_off = np.zeros((S, J), np.int64)
+        self._start_cnt = np.ones((S, J), np.int64)
+        flat: list[np.ndarray] = []
+        off = 0
+        for s, (arrs, c) in enumerate(zip(self.arrays, cands, strict=True)):
+            for j, t in enumerate(c):
+                start_mask(arrs.scene, t, hz)
+                starts = arrs.scene.task_cache[("starts", t, tuple(hz))]
+                self._cand[s, j] = t
+                self._start_off[s, j], self._start_cnt[s, j] = off, starts.size
+                flat.append(starts.astype(np.int64))
+                off += starts.size
+        self._starts = np.concatenate(flat)  # (sum of starts,) local view indices
+
+    def _begin_many(self, slots: np.ndarray) -> None:
+        """Start sampled episodes in ``slots`` with one vectorised draw (``fast_episodes``)."""
+        k = slots.size
+        rng = self._rng
+        s = rng.integers(len(self.arrays), size=k)
+        j = np.minimum((rng.random(k) * self._n_cand[s]).astype(np.int64), self._n_cand[s] - 1)
+        i = (rng.random(k) * self._start_cnt[s, j]).astype(np.int64)
+        v = self._starts[self._start_off[s, j] + np.minimum(i, self._start_cnt[s, j] - 1)]
+        self.sid[slots], self.view[slots], self.start[slots] = s, v, v
+        self.target[slots] = self._cand[s, j]
+        self.episode_id[slots] = self._next_episode + np.arange(k)
+        self._next_episode += k
+        self.prev_action[slots] = NO_ACTION
+        self.length[slots] = 0
+        self.ret[slots] = 0.0
+        self.active[slots] = True
+
+    def _stats(self, slots: np.ndarray, success: np.ndarray) -> dict[str, np.ndarray]:
+        """Finished episodes in ``slots`` as arrays (the record fields the trainers aggregate)."""
+        d = self.distance[self.offsets[self.sid[slots]] + self.start[slots], self.target[slots]]
+        opt = np.where(d >= 0, d + 1, 0)
+        n = self.length[slots]
+        spl = np.where(success & (opt > 0), opt / np.maximum(np.maximum(opt, n), 1), 0.0)
+        return {
+            "success": success.astype(bool),
+            "length": n.copy(),
+            "optimal_length": opt.astype(np.int64),
+            "spl": spl.astype(np.float64),
+            "return": self.ret[slots].copy(),
+            "scene": self.sid[slots].copy(),
+        }
 
     # -- episode bookkeeping -----------------------------------------------------------------
     def _begin(self, b: int) -> None:
@@ -217,8 +277,11 @@ class BatchedObjectNav(VectorEnv):  # type: ignore[type-arg]
         self._next_episode = 0
         self._finished = 0
         self.active[:] = False
-        for b in range(self.num_envs):
-            self._begin(b)
+        if self.fast:
+            self._begin_many(np.arange(self.num_envs))
+        else:
+            for b in range(self.num_envs):
+                self._begin(b)
         return self._obs(), {
             "first": self.active.copy(),
             "active": self.active.copy(),
@@ -249,12 +312,21 @@ class BatchedObjectNav(VectorEnv):  # type: ignore[type-arg]
         reward = np.where(act, reward, 0.0).astype(np.float32)
         records: list[dict[str, Any]] = []
         first = np.zeros(self.num_envs, bool)
-        for b in np.flatnonzero(terminated | truncated):
-            records.append(self._record(int(b), bool(success[b])))
-            self._finished += 1
-            self._begin(int(b))
-            first[b] = self.active[b]
-        infos = {"episodes": records, "first": first, "active": self.active.copy()}
+        ended = np.flatnonzero(terminated | truncated)
+        infos: dict[str, Any] = {}
+        if self.fast:
+            infos["episode_stats"] = self._stats(ended, success[ended])
+            self._finished += ended.size
+            if ended.size:
+                self._begin_many(ended)
+            first[ended] = True
+        else:
+            for b in ended:
+                records.append(self._record(int(b), bool(success[b])))
+                self._finished += 1
+                self._begin(int(b))
+                first[b] = self.active[b]
+        infos.update(episodes=records, first=first, active=self.active.copy())
         return self._obs(), reward, terminated, truncated, infos
 
     def close_extras(self, **kwargs: Any) -> None:

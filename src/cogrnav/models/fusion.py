@@ -159,8 +159,11 @@ class DetectionConcatFusion(nn.Module):
     def forward(self, visual: Tensor, slots: Tensor, graph_mask: Tensor) -> Tensor:
         """``visual (B, 512, 7, 7)``, ``slots (B, N, 49)`` (zero rows when empty), ``graph_mask``
         (unused) -> ``(B, state_dim)``."""
-        b, n, _ = slots.shape
-        image = self.dropout(F.relu(self.conv(visual)))  # (B, 64, 7, 7)
-        objects = slots.reshape(b, n, *self.grid)  # (B, N, 7, 7)
-        x = F.relu(self.pointwise(torch.cat([image, objects], dim=1)))  # (B, 64, 7, 7)
-        return self.dropout(F.relu(self.linear(self.dropout(x).flatten(1))))
+        # Channels-last throughout (pixels x channels), so both 1x1 convolutions are single
+        # GEMMs (cogrnav.models.init.pointwise); the same arithmetic as the NCHW convolutions.
+        image = self.dropout(F.relu(pointwise(self.conv, visual)))  # (B, 49, 64)
+        objects = slots.transpose(1, 2).to(image.dtype)  # (B, 49, N): slot n's 7x7 grid
+        mix = self.pointwise.weight.view(self.pointwise.out_channels, -1)  # (64, 64 + N)
+        x = F.relu(F.linear(torch.cat([image, objects], dim=-1), mix, self.pointwise.bias))
+        # Channel-major flatten (c * 49 + p), the layout of the NCHW model the lineage flattens.
+        return self.dropout(F.relu(self.linear(self.dropout(x).transpose(1, 2).flatten(1))))

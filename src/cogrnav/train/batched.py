@@ -278,6 +278,7 @@ class BatchedTrainer:
         dones_t: list[Tensor] = []
         teacher_t: list[Tensor] = []
         finished_eps: list[dict[str, Any]] = []
+        finished_stats: list[dict[str, Any]] = []  # fast_episodes envs report arrays
         imitate = cfg.imitation_coef > 0 and (
             cfg.imitation_frames <= 0 or self.frames < cfg.imitation_frames
         )
@@ -311,6 +312,9 @@ class BatchedTrainer:
             if self.t_hidden is not None:
                 self.t_hidden = reset_hidden(self.t_hidden, done)
             finished_eps.extend(envs_mod.finished_episodes(infos))
+            ep_stats = envs_mod.finished_stats(infos)
+            if ep_stats is not None:
+                finished_stats.append(ep_stats)
             logits_t.append(logits)
             values_t.append(value)
             actions_t.append(action)
@@ -349,6 +353,8 @@ class BatchedTrainer:
         local = EpisodeWindow()
         for rec in finished_eps:
             local.add(rec)
+        for st in finished_stats:
+            local.add_stats(st)
         sums = torch.tensor(local.to_list(), dtype=torch.float64, device=self.device)
         merged = EpisodeWindow.from_list(all_reduce_sum(sums, self.info).tolist())
         self.window.merge(merged)

@@ -30,6 +30,17 @@ class EpisodeWindow:
         self.length += float(rec.get("length", 0.0))
         self.reward += float(rec.get("reward", rec.get("return", 0.0)))
 
+    def add_stats(self, stats: dict[str, Any]) -> None:
+        """Add the finished episodes of a ``fast_episodes`` env step (arrays, one per field)."""
+        n = len(stats["success"])
+        if n == 0:
+            return
+        self.episodes += n
+        self.successes += float(stats["success"].sum())
+        self.spl += float(stats["spl"].sum())
+        self.length += float(stats["length"].sum())
+        self.reward += float(stats["return"].sum())
+
     def merge(self, other: EpisodeWindow) -> None:
         self.episodes += other.episodes
         self.successes += other.successes

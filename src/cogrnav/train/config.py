@@ -168,6 +168,12 @@ class TrainConfig:
     threads: int | None = None
     """torch intra-op threads of the trainer process (None: torch default). A3C workers use 1."""
 
+    fast_episodes: bool = True
+    """Batched trainer: sample new episodes for all finished envs in one vectorised draw and
+    count them from arrays (``EnvConfig.fast_episodes``): the same distribution as the
+    one-by-one sampler, a different random stream, no per-episode Python work. False restores
+    the sequential sampler of earlier versions."""
+
     amp: Literal["auto", "off", "bf16"] = "auto"
     """Batched trainer: run the model under bf16 autocast. ``auto`` = bf16 where the hardware has
     bf16 matrix units (Intel AMX / AVX512-BF16 CPUs, bf16-capable GPUs), else float32; ``off`` =

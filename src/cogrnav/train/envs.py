@@ -41,7 +41,11 @@ def make_vector_env(
 
     from cogrnav.envs.vector import BatchedObjectNav
 
-    ecfg = dataclasses.replace(env_config(cfg), observations=observations)  # type: ignore[arg-type]
+    ecfg = dataclasses.replace(
+        env_config(cfg),
+        observations=observations,  # type: ignore[arg-type]
+        fast_episodes=bool(getattr(cfg, "fast_episodes", False)),
+    )
     return BatchedObjectNav(dataset, num_envs, ecfg)
 
 
@@ -64,6 +68,14 @@ def finished_episodes(infos: Any) -> list[dict[str, Any]]:
     if isinstance(infos, dict):
         return list(infos.get("episodes", []) or [])
     return []
+
+
+def finished_stats(infos: Any) -> dict[str, Any] | None:
+    """The ``fast_episodes`` env's finished episodes as arrays (None for a record-dict env)."""
+    if isinstance(infos, dict):
+        stats: dict[str, Any] | None = infos.get("episode_stats")
+        return stats
+    return None
 
 
 def episode_record(info: dict[str, Any], obs: Any) -> dict[str, Any]:

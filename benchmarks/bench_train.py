@@ -7,6 +7,7 @@ Rows, all in this one process run on the same cores (so their ratios are meaning
 * ``quick``: ``cogrnav train --preset quick --variant cogr_tvd`` (the preset's envs, rollout,
   model size, threads, and ``--amp auto``);
 * ``quick, amp off``: the same in float32 (what bf16 autocast buys);
+* ``quick, 2 threads``: the same with 2 torch threads instead of the preset's 1;
 * ``quick, PR stage 2``: the same with a frozen GAL+TVD teacher (its forward counts);
 * ``paper size``: the same trainer with the paper's LSTM / state width 512;
 * ``a3c`` rows: the lineage's Hogwild A3C (``--workers`` processes x 1 thread), at the quick
@@ -99,7 +100,11 @@ def run(cfg: BenchConfig) -> list[dict[str, Any]]:
                 "frames": r["frames"], "wall_s": time.perf_counter() - t,
                 "workers": cfg.workers, "hidden": kw.get("hidden_dim", 128)}  # fmt: skip
 
-    rows = [batched("quick", cfg.frames), batched("quick, amp off", cfg.frames, amp="off")]
+    rows = [
+        batched("quick", cfg.frames),
+        batched("quick, amp off", cfg.frames, amp="off"),
+        batched("quick, 2 threads", cfg.frames, threads=2),
+    ]
     # A short GAL+TVD run is the frozen teacher of the PR row (its quality does not matter here).
     teacher = tmp / "teacher"
     train(preset("quick", data=data, variant="gal_tvd", out=teacher, total_frames=512,

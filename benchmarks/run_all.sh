@@ -11,7 +11,8 @@ log=benchmarks/results-$(date +%F).log
   echo "## render"; $py benchmarks/bench_render.py --seconds 3
   echo "## env"; $py benchmarks/bench_env.py --data "$data" --seconds 3
   echo "## models"; $py benchmarks/bench_models.py --repeats 20
-  echo "## train"; $py benchmarks/bench_train.py --data "$data" --frames 4000 --workers 2 --num-envs 16
+  echo "## train"; $py benchmarks/bench_train.py --data "$data" --frames 12000 --a3c-frames 3000 --workers 2
+  echo "## eval"; $py benchmarks/bench_eval.py --data "$data" --split test
   echo "## bake"; $py benchmarks/bench_bake.py --scenes FloorPlan1 FloorPlan201 FloorPlan301 FloorPlan401 --size 300 --workers 2
   echo "## perception"; $py benchmarks/bench_perception.py --views 256 --threads 2
 } 2>&1 | tee "$log"

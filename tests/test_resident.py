@@ -205,3 +205,21 @@ def test_fast_episodes_fixed_list_mode_is_unchanged(root: Path) -> None:
     cfg = EnvConfig.for_eval("test", fast_episodes=True)
     b = evaluate(ds, "test", RandomAgent(3), episodes=eps, num_envs=4, progress=False, config=cfg)
     assert a == b  # fast_episodes applies to sampled (training) episodes only
+
+
+@pytest.mark.parametrize("amp", ["bf16", "off"])
+def test_trainer_logs_phase_times_on_the_resident_path(tmp_path: Path, amp: str) -> None:
+    """The batched trainer trains from the store (bf16 or fp32) and logs where time goes."""
+    from tests.test_train_helpers import make_data, small
+
+    from cogrnav.train.launch import train
+
+    data, prior = make_data(tmp_path)
+    out = tmp_path / "run"
+    res = train(small(data, out, variant="cogr_tvd", prior=prior, amp=amp), echo=False)
+    assert res["frames"] >= 96
+    rows = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
+    phases = ("env", "gather", "forward", "backward", "optimizer")
+    assert all(all(r[f"time/{p}"] >= 0 for p in phases) for r in rows)
+    assert sum(r["time/forward"] for r in rows) > 0 and sum(r["time/env"] for r in rows) > 0
+    assert all(np.isfinite(r["loss/total"]) for r in rows)

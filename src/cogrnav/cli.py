@@ -27,6 +27,10 @@ VERBS: dict[str, tuple[str, str]] = {
     "report": ("cogrnav.evaluate.report:main", "tables I-IV, learning curves, trajectories"),
     "show": ("cogrnav.evaluate.show:main", "pictures: top-down map, first-person strip"),
     "run": ("cogrnav.pipeline:main", "the whole pipeline on a preset (the main job)"),
+    "deploy": (
+        "cogrnav.deploy.cli:main",
+        "online agent: continuous closed-loop sim (gap table), ROS 2 bags",
+    ),
 }
 
 

@@ -113,7 +113,14 @@ class ChatClient:
         sleep: Callable[[float], None] = time.sleep,
         rng: random.Random | None = None,
     ) -> None:
-        import openai
+        try:
+            import openai
+        except ImportError:
+            from cogrnav.errors import UsageError
+
+            raise UsageError(
+                "the llm source needs the openai client: pip install 'cogrnav[llm]'"
+            ) from None
 
         self.cfg = cfg
         self.sleep = sleep

@@ -43,11 +43,20 @@ class ObjectNavEnv(gym.Env[dict[str, np.ndarray], np.int64]):
     reachable and not visible). The final step's ``info`` is the per-episode record.
     """
 
-    metadata: dict[str, Any] = {"render_modes": []}
+    metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": 4}
 
     def __init__(
-        self, dataset: OfflineDataset | str | Path, config: EnvConfig | None = None
+        self,
+        dataset: OfflineDataset | str | Path,
+        config: EnvConfig | None = None,
+        render_mode: str | None = None,
     ) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode {render_mode!r} is not supported; use one of "
+                f"{self.metadata['render_modes']} (the view's RGB from images.hdf5) or None"
+            )
+        self.render_mode = render_mode
         self.dataset = as_dataset(dataset)
         self.config = config or EnvConfig()
         self.family = self.dataset.family
@@ -129,6 +138,15 @@ class ObjectNavEnv(gym.Env[dict[str, np.ndarray], np.int64]):
             info = self._record(bool(success[0]))
         return self._obs(a), float(reward[0]), terminated, truncated, info
 
+    def render(self) -> np.ndarray | None:  # type: ignore[override]
+        """``render_mode="rgb_array"``: the current view's (H, W, 3) uint8 RGB from the scene's
+        images.hdf5 (a :class:`~cogrnav.offline.DatasetError` names it when it is missing);
+        ``None`` without a render mode."""
+        if self.render_mode is None:
+            return None
+        arrs = self.current
+        return arrs.scene.image(arrs.keys[self._view])
+
     # -- helpers -----------------------------------------------------------------------------
     @property
     def optimal_length(self) -> int:
@@ -181,3 +199,18 @@ class ObjectNavEnv(gym.Env[dict[str, np.ndarray], np.int64]):
         for k in ("target", "target_category", "prev_action"):
             out[k] = np.int64(out[k])
         return out
+
+
+def make_env(
+    data: OfflineDataset | str | Path,
+    config: EnvConfig | None = None,
+    render_mode: str | None = None,
+    **config_fields: Any,
+) -> ObjectNavEnv:
+    """The ``gymnasium.make("cogrnav/ObjectNav-v0", data=ROOT, ...)`` entry point: ``config``, or
+    an :class:`EnvConfig` built from the remaining keywords (``split="val"``, ``max_steps=...``)."""
+    if config is not None and config_fields:
+        raise TypeError(
+            f"pass either config= or EnvConfig fields, not both ({sorted(config_fields)})"
+        )
+    return ObjectNavEnv(data, config or EnvConfig(**config_fields), render_mode=render_mode)

@@ -9,7 +9,9 @@ scenes, not over envs or features).
 Autoreset is *same-step* (gymnasium ``AutoresetMode.SAME_STEP``): when an episode ends, the
 returned reward/terminated/truncated belong to the finished episode, but the returned observation
 is the first observation of the slot's next episode, and ``infos["episodes"]`` lists the finished
-episodes' records. ``infos["first"]`` (B,) marks slots whose observation starts an episode
+episodes' records (also in gymnasium's vector form: ``infos["final_info"][field]`` (B,) with the
+masks ``infos["_final_info"]`` and ``infos["final_info"]["_" + field]``; not with
+``fast_episodes``). ``infos["first"]`` (B,) marks slots whose observation starts an episode
 (reset a recurrent policy's state there); ``infos["active"]`` (B,) is False for slots with nothing
 left to run in fixed-episode mode.
 
@@ -323,6 +325,8 @@ class BatchedObjectNav(VectorEnv):  # type: ignore[type-arg]
         else:
             for b in ended:
                 records.append(self._record(int(b), bool(success[b])))
+                # gymnasium's convention too: infos["final_info"][field][b] + "_final_info" mask.
+                self._add_info(infos, {"final_info": records[-1]}, int(b))
                 self._finished += 1
                 self._begin(int(b))
                 first[b] = self.active[b]

@@ -49,6 +49,9 @@ GRAPH = "graph.json"
 GRID = "grid.json"
 VISIBLE = "visible_object_map_1.5.json"
 VISIBLE_LEGACY = "visible_object_map.json"  # SAVN-era name, accepted when the 1.5 m map is absent
+METADATA = "metadata.json"  # SAVN's raw per-view AI2-THOR metadata, the last visibility fallback
+# Where a lineage scene's visibility may come from, in order of preference.
+VISIBILITY_FILES = (VISIBLE, VISIBLE_LEGACY, METADATA)
 OPTIMAL = "optimal_action.json"
 SCENE_JSON = "scene.json"
 GT_BOXES = "gt_boxes.json"
@@ -73,6 +76,20 @@ def rebake_hint(
     """
     cmd = f"re-run `cogrnav bake --out {root} --scenes {scene}`"
     if lineage:
+        if stage == "resnet18":
+            return (
+                f"{root} is the lineage's AI2-Thor offline data (no dataset.json): derive the "
+                f"ResNet-18 maps from its images.hdf5 with `cogrnav bake --source lineage --from "
+                f"{root} --out NEW_DIR --resnet-weights FILE` (the originals are not touched; see "
+                "docs/real-data.md)"
+            )
+        if stage == "detr":
+            return (
+                f"{root} is the lineage's AI2-Thor offline data (no dataset.json): the DETR "
+                f"detections come with the VTNet/HOZ/DOA release (Scene_Data); copy its {DETR} "
+                f"into {Path(root) / scene}, or into a copy made with `cogrnav bake --source lineage "
+                f"--from {root} --out NEW_DIR` (see docs/real-data.md)"
+            )
         return (
             f"{root} is the lineage's AI2-Thor offline data (no dataset.json): restore {scene} from "
             f"the original download, or bake it with `cogrnav bake --source ai2thor --out DIR --scenes {scene}`"
@@ -83,6 +100,27 @@ def rebake_hint(
     if stage and stage != "world":
         return f"delete {marker / (stage + '.done')} and {cmd}"
     return f"delete {marker} and {cmd}"
+
+
+# The VTNet/HOZ/DOA release's detr_features_22cls.hdf5 stores one (K, 264) float array per view
+# instead of our group: columns 0-255 the DETR decoder feature, 256 the score, 257 the label
+# (1 + index into the 22 categories; 0 and 23 are padding rows), 258-259 unused, 260-263 the box
+# in pixels of the 300 x 300 image (VTNet divides it by 300).
+PACKED_SCORE, PACKED_LABEL, PACKED_BOX = 256, 257, 260
+PACKED_MIN_WIDTH = PACKED_BOX + 4
+
+
+def unpack_rows(arr: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(labels, scores, features, bboxes)`` of one view's packed VTNet rows; labels become
+    0-based category indices (padding rows get -1 or C and are ignored by the readers)."""
+    a = np.asarray(arr, dtype=np.float32)
+    lab = np.rint(a[:, PACKED_LABEL]).astype(np.int64) - 1
+    return (
+        lab,
+        a[:, PACKED_SCORE].copy(),
+        a[:, :FEATURE_DIM].astype(np.float16),
+        a[:, PACKED_BOX : PACKED_BOX + 4].copy(),
+    )
 
 
 @dataclass(frozen=True)
@@ -121,6 +159,19 @@ def _load_json(path: Path, scene: str, root: Path, lineage: bool = False) -> Any
             f"cannot be read ({getattr(e, 'strerror', None) or e}); check its permissions, or "
             f"{rebake_hint(root, scene, lineage=lineage)}",
         ) from None
+
+
+def visible_map_from_metadata(meta: Any) -> dict[str, list[str]]:
+    """objectId -> [viewpoint key, ...] from SAVN's ``metadata.json`` (viewpoint key -> the raw
+    AI2-THOR event metadata, whose ``objects[i].visible`` is AI2-THOR's own visibility flag)."""
+    out: dict[str, list[str]] = {}
+    if not isinstance(meta, dict):
+        return out
+    for key, md in meta.items():
+        for o in (md or {}).get("objects", []) if isinstance(md, dict) else []:
+            if isinstance(o, dict) and o.get("visible") and "objectId" in o:
+                out.setdefault(str(o["objectId"]), []).append(str(key))
+    return out
 
 
 def parse_graph(data: Any) -> tuple[list[str], list[tuple[str, str, int | None]]]:
@@ -185,9 +236,19 @@ class OfflineScene:
         self.rotation_step = rotation_step_of(self.keys) if lineage else ROTATION_STEP
         self.transitions = self._build_transitions(edges)  # (V, 5) int32
         vis_path = self.path / VISIBLE
-        if lineage and not vis_path.exists() and (self.path / VISIBLE_LEGACY).exists():
-            vis_path = self.path / VISIBLE_LEGACY
+        if lineage and not vis_path.exists():
+            vis_path = next(
+                (self.path / f for f in VISIBILITY_FILES if (self.path / f).exists()), vis_path
+            )
+        self.visibility_file = vis_path.name
         vis = _load_json(vis_path, self.name, root, lineage)
+        if vis_path.name == METADATA:
+            vis = visible_map_from_metadata(vis)
+        if not isinstance(vis, dict):
+            raise DatasetError(
+                self.name, vis_path.name, "",
+                f"expected an object {{objectId: [viewpoint key, ...]}}; {rebake_hint(root, self.name, lineage=lineage)}",
+            )  # fmt: skip
         self.visible_objects: dict[str, list[str]] = {str(k): list(v) for k, v in vis.items()}
         self.visible_targets = self._build_visible()  # (V, T) bool
         self._distance: dict[int, np.ndarray] = {}
@@ -284,12 +345,22 @@ class OfflineScene:
         p = self.path / fname
         if not p.exists():
             stage = {RESNET: "resnet18", DETR: "detr", IMAGES: "world"}.get(fname)
-            raise DatasetError(
-                self.name,
-                fname,
-                "",
-                f"file missing; {rebake_hint(self.path.parent, self.name, stage, self.lineage)}",
-            )
+            hint = rebake_hint(self.path.parent, self.name, stage, self.lineage)
+            if self.meta.get("generator") == "lineage":  # derived by `bake --source lineage`
+                src, root = self.meta.get("source", "SRC"), self.path.parent
+                again = f"`cogrnav bake --source lineage --from {src} --out {root}"
+                hint = (
+                    f"this dataset was derived from the lineage's release {src}; "
+                    + (
+                        f"re-run {again} --resnet-weights FILE` to compute it from images.hdf5"
+                        if stage == "resnet18"
+                        else f"copy the release's {DETR} into its scene folders and re-run {again}`, "
+                        f"or run a trained detector: `cogrnav detector export --data {root} "
+                        "--weights DETR_DIR`"
+                    )
+                    + " (docs/real-data.md)"
+                )
+            raise DatasetError(self.name, fname, "", f"file missing; {hint}")
         try:
             return h5py.File(p, "r")
         except OSError as e:
@@ -364,11 +435,9 @@ class OfflineScene:
                         self.name, DETR, k,
                         f"no detections for this view; {rebake_hint(self.path.parent, self.name, 'detr', self.lineage)}",
                     )  # fmt: skip
-                g = f[k]
-                lab = np.asarray(g["labels"][()]).astype(np.int64).reshape(-1)
+                lab, sc, fv, bb = self._detection_rows(f[k], k)
                 if lab.size == 0:
                     continue
-                sc = np.asarray(g["scores"][()], dtype=np.float32).reshape(-1)
                 keep = (lab >= 0) & (lab < C) & (sc >= min_score)
                 if not keep.any():
                     continue
@@ -377,7 +446,6 @@ class OfflineScene:
                 order = rows[np.lexsort((-sc[rows], lab[rows]))]
                 labs, first = np.unique(lab[order], return_index=True)
                 best = order[first]
-                fv = np.asarray(g["features"][()])
                 if fv.ndim != 2 or fv.shape[1] != FEATURE_DIM or fv.shape[0] != lab.size:
                     raise self._bad_feature(
                         DETR, f"{k}/features",
@@ -386,13 +454,34 @@ class OfflineScene:
                 if not (np.isfinite(fv[best]).all() and np.isfinite(sc[best]).all()):
                     raise self._bad_feature(DETR, f"{k}/features", "detections hold NaN/inf")
                 feats[i, labs] = fv[best]
-                boxes[i, labs] = np.asarray(g["bboxes"][()], dtype=np.float32)[best] / scale
+                boxes[i, labs] = bb[best] / scale
                 scores[i, labs] = sc[best]
                 mask[i, labs] = True
         np.clip(boxes, 0.0, 1.0, out=boxes)
         slots = Slots(feats, boxes, scores, mask)
         self._detections[min_score] = slots
         return slots
+
+    def _detection_rows(
+        self, entry: Any, key: str
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(labels, scores, features, bboxes)`` of one view's detections, from either layout:
+        ours (a group with ``labels``/``scores``/``features``/``bboxes``, labels index
+        ``categories``) or the VTNet/HOZ/DOA release's packed rows (see :func:`unpack_rows`)."""
+        if isinstance(entry, h5py.Dataset):
+            arr = np.asarray(entry[()])
+            if arr.ndim != 2 or arr.shape[1] < PACKED_MIN_WIDTH:
+                raise self._bad_feature(
+                    DETR, key,
+                    f"packed detection rows have shape {arr.shape}, expected (K, >= {PACKED_MIN_WIDTH}) "
+                    "(VTNet layout: 256 features, score, label, 2 unused, 4 box)",
+                )  # fmt: skip
+            return unpack_rows(arr)
+        lab = np.asarray(entry["labels"][()]).astype(np.int64).reshape(-1)
+        sc = np.asarray(entry["scores"][()], dtype=np.float32).reshape(-1)
+        fv = np.asarray(entry["features"][()])
+        bb = np.asarray(entry["bboxes"][()], dtype=np.float32)
+        return lab, sc, fv, bb
 
     def has_file(self, fname: str) -> bool:
         return (self.path / fname).exists()
@@ -467,9 +556,34 @@ def _split_from_name(scene: str) -> str | None:
         return None
 
 
+def image_size_of(path: Path) -> list[int] | None:
+    """[width, height] of a scene's images.hdf5 (its attrs, else its first image); None when it
+    holds no image or cannot be read."""
+    try:
+        with h5py.File(path, "r") as f:
+            if f.attrs.get("width") and f.attrs.get("height"):
+                return [int(f.attrs["width"]), int(f.attrs["height"])]
+            for k in f:
+                a = np.asarray(f[k][()])
+                img = a if a.ndim == 3 else _images.decode(a)
+                return [int(img.shape[1]), int(img.shape[0])]
+    except (OSError, ValueError):
+        return None
+    return None
+
+
 def lineage_meta(root: Path) -> dict[str, Any]:
-    """A dataset.json for a folder of the lineage's real offline data, from its scene names."""
+    """A dataset.json for a folder of the lineage's real offline data, from its scene names (and
+    the image size from the first images.hdf5, 300 x 300 when none has one)."""
     scenes = sorted(p.name for p in root.iterdir() if p.is_dir() and (p / GRAPH).exists())
+    size = next(
+        (
+            sz
+            for s in scenes
+            if (root / s / IMAGES).exists() and (sz := image_size_of(root / s / IMAGES))
+        ),
+        None,
+    )
     splits: dict[str, list[str]] = {"train": [], "val": [], "test": []}
     for s in scenes:
         sp = _split_from_name(s)
@@ -480,7 +594,7 @@ def lineage_meta(root: Path) -> dict[str, Any]:
         "format": "ai2thor-offline (lineage)",
         "family": family.name,
         "generator": "ai2thor",
-        "image_size": list(DEFAULT_IMAGE_SIZE),
+        "image_size": size or list(DEFAULT_IMAGE_SIZE),
         "visibility_distance": 1.5,
         "targets": list(family.targets),
         "categories": list(family.categories),

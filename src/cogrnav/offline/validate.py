@@ -47,7 +47,7 @@ STAGE_FILES: dict[str, tuple[str, ...]] = {
     "images": (R.IMAGES,),
 }
 LINEAGE_STAGE_FILES: dict[str, tuple[str, ...]] = {
-    "world": (R.GRAPH, R.GRID, R.VISIBLE),
+    "world": (R.GRAPH, R.GRID),  # + one visibility file (R.VISIBILITY_FILES), checked in run()
     "resnet18": (R.RESNET,),
     "detr": (R.DETR,),
     "images": (R.IMAGES,),
@@ -121,6 +121,9 @@ class _SceneChecker:
         self.summary = SceneSummary(name, split, ds.room_type(name))
         self.keys: list[str] = []
         self.keyset: set[str] = set()
+        # Lineage data, or a dataset `bake --source lineage` derived from it: AI2-THOR's own
+        # graphs (other headings, physics-decided moves), so only the format is held to ours.
+        self.lin = ds.lineage or ds.meta.get("generator") == "lineage"
 
     def err(self, file: str, key: str, msg: str, fix: bool = True) -> None:
         if fix:
@@ -149,11 +152,19 @@ class _SceneChecker:
         if not self.dir.is_dir():
             self.err("", "", f"scene folder missing under {self.root}")
             return self.summary
-        table = LINEAGE_STAGE_FILES if self.ds.lineage else STAGE_FILES
+        table = LINEAGE_STAGE_FILES if self.lin else STAGE_FILES
         needed = {f for s in self.require for f in table.get(s, ())}
         for f in sorted(needed):
             if not (self.dir / f).exists():
                 self.err(f, "", "required file missing")
+        if (
+            self.ds.lineage
+            and "world" in self.require
+            and not any((self.dir / v).exists() for v in R.VISIBILITY_FILES)
+        ):
+            self.err(
+                R.VISIBLE, "", f"required file missing (nor {R.VISIBLE_LEGACY} / {R.METADATA})"
+            )
         self.summary.files = sorted(p.name for p in self.dir.iterdir() if p.is_file())
         if not self.ds.lineage:
             for s in self.require:
@@ -167,8 +178,9 @@ class _SceneChecker:
                         f"stage {s!r} has not finished for this scene (bake incomplete)",
                     )
         ok_graph = self.check_graph()
-        if ok_graph and (self.dir / R.VISIBLE).exists():
-            self.check_visible()
+        vis = next((v for v in R.VISIBILITY_FILES[:2] if (self.dir / v).exists()), None)
+        if ok_graph and vis is not None and (vis == R.VISIBLE or self.ds.lineage):
+            self.check_visible(vis)
         if ok_graph and (self.dir / R.OPTIMAL).exists():
             self.check_optimal()
         for fname, check in (
@@ -231,7 +243,7 @@ class _SceneChecker:
         off_grid = sorted(k for k in self.keys if _cell(k) not in cells)
         if off_grid:
             self.err(R.GRAPH, off_grid[0], f"nodes at points not in grid.json: {_few(off_grid)}")
-        if self.ds.lineage:
+        if self.lin:
             return  # the lineage's data may use other headings/horizons; only check positions
         horizons = [int(h) for h in self.ds.meta.get("horizons", (0, 30))]
         want = {
@@ -259,7 +271,7 @@ class _SceneChecker:
     def check_edges(
         self, edges: list[tuple[str, str, int | None]], cells: set[tuple[int, int]] | None
     ) -> None:
-        step = R.rotation_step_of(self.keys) if self.ds.lineage else ROTATION_STEP
+        step = R.rotation_step_of(self.keys) if self.lin else ROTATION_STEP
         no_action: list[str] = []
         wrong: list[str] = []
         corner: list[str] = []
@@ -276,7 +288,7 @@ class _SceneChecker:
             if expected_target(u, a, step) != v:
                 wrong.append(f"{u} -[{a}]-> {v}")
                 continue
-            if a == MOVE_AHEAD and cells is not None:
+            if a == MOVE_AHEAD and cells is not None and not self.lin:
                 dx, dz = heading_step(parse_viewpoint_key(u)[2])
                 i, j = _cell(u)
                 if dx and dz and not ((i + dx, j) in cells and (i, j + dz) in cells):
@@ -321,23 +333,23 @@ class _SceneChecker:
                 )
 
     # -- JSON maps ---------------------------------------------------------------------------
-    def check_visible(self) -> None:
-        data = self.json(R.VISIBLE)
+    def check_visible(self, fname: str = R.VISIBLE) -> None:
+        data = self.json(fname)
         if data is None:
             return
         if not isinstance(data, dict):
-            self.err(R.VISIBLE, "", "expected an object {objectId: [viewpoint key, ...]}")
+            self.err(fname, "", "expected an object {objectId: [viewpoint key, ...]}")
             return
         for oid, keys in data.items():
             if "|" not in oid:
-                self.err(R.VISIBLE, oid, "object id is not 'Type|+x.xx|+y.yy|+z.zz'")
+                self.err(fname, oid, "object id is not 'Type|+x.xx|+y.yy|+z.zz'")
             bad = (
                 [k for k in keys if k not in self.keyset]
                 if isinstance(keys, list)
                 else ["<not a list>"]
             )
             if bad:
-                self.err(R.VISIBLE, oid, f"viewpoint keys not in graph.json: {_few(bad)}")
+                self.err(fname, oid, f"viewpoint keys not in graph.json: {_few(bad)}")
 
     def check_optimal(self) -> None:
         data = self.json(R.OPTIMAL)
@@ -405,7 +417,7 @@ class _SceneChecker:
 
     def check_resnet(self, f: h5py.File) -> None:
         missing = set(self._missing_keys(R.RESNET, f))
-        shapes = [(1, 512, 7, 7)] + ([(512, 7, 7)] if self.ds.lineage else [])
+        shapes = [(1, 512, 7, 7)] + ([(512, 7, 7)] if self.lin else [])
         for k in self.keys:
             if k in missing:
                 continue
@@ -432,6 +444,14 @@ class _SceneChecker:
             if k in missing:
                 continue
             g = f[k]
+            if isinstance(g, h5py.Dataset) and self.ds.lineage:  # VTNet's packed rows
+                if g.ndim != 2 or g.shape[1] < R.PACKED_MIN_WIDTH:
+                    self.err(R.DETR, k, f"packed detection rows: expected shape (K, >= {R.PACKED_MIN_WIDTH}), found {tuple(g.shape)}")  # fmt: skip
+                    return
+                if not np.isfinite(g[()]).all():
+                    self.err(R.DETR, k, "packed detection rows hold NaN/inf")
+                    return
+                continue
             if not isinstance(g, h5py.Group):
                 self.err(
                     R.DETR,

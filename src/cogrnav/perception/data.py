@@ -103,7 +103,9 @@ class SceneImages:
 
     def image(self, key: str) -> np.ndarray:
         """(H, W, 3) uint8 RGB of one view."""
-        img = decode_image(self._h5[key][()])
+        data = np.asarray(self._h5[key][()])
+        # Encoded bytes (ours), or the lineage's raw (H, W, 3) frames (SAVN's images.hdf5).
+        img = data.astype(np.uint8) if data.ndim == 3 else decode_image(data)
         if self.width is None:
             self.height, self.width = img.shape[:2]
         return img

@@ -17,7 +17,7 @@ import time
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import tyro
 
@@ -47,8 +47,12 @@ class BakeConfig:
     """Dataset root to write (created if missing; an existing one is resumed)."""
     preset: Literal["smoke", "quick", "paper"] = "smoke"
     """Named scene set + settings (see PRESETS); explicit flags below override it."""
-    source: Literal["synthetic", "ai2thor"] = "synthetic"
-    """Where views come from: the embedded world, or the real AI2-THOR (needs its Unity build)."""
+    source: Literal["synthetic", "ai2thor", "lineage"] = "synthetic"
+    """Where views come from: the embedded world, the real AI2-THOR (needs its Unity build), or
+    `lineage`: a folder of the lineage's released AI2-Thor offline data (--from), from which the
+    missing files are derived into --out (docs/real-data.md)."""
+    from_: Annotated[Path | None, tyro.conf.arg(name="from")] = None
+    """With --source lineage: the release's folder of scene folders (never written to)."""
     family: Literal["ithor", "robothor"] | None = None
     """Scene family; the preset's when unset. `paper` bakes both into OUT/ithor and OUT/robothor."""
     scenes: list[str] | None = None
@@ -329,15 +333,8 @@ def _pool_init() -> None:
 def run_stage(
     stage: Stage, root: Path, meta: dict[str, Any], scenes: list[str], workers: int, progress: bool
 ) -> None:
-    """Run one stage over the scenes that have not finished it yet."""
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
+    """Run one stage over the scenes that have not finished it yet (a tqdm bar on stderr)."""
+    from tqdm import tqdm
 
     todo = [s for s in scenes if not _done_marker(root / s, stage.name).exists()]
     if not todo:
@@ -347,25 +344,21 @@ def run_stage(
         write_json_atomic(root / "dataset.json", meta, indent=1)
     parallel = getattr(stage, "parallel", True) and workers > 1 and len(todo) > 1
     jobs = [(stage, str(root / s), meta) for s in todo]
-    with Progress(
-        TextColumn(f"[bold]{stage.name:<9}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("{task.fields[last]}"),
-        TimeElapsedColumn(),
-        TimeRemainingColumn(),
-        disable=not progress,
-    ) as bar:
-        task = bar.add_task(stage.name, total=len(todo), last="")
+    with tqdm(
+        total=len(todo), desc=f"{stage.name:<9}", unit="scene", file=sys.stderr,
+        disable=not progress, dynamic_ncols=True,
+    ) as bar:  # fmt: skip
         if parallel:
             ctx = mp.get_context("spawn")  # fresh EGL/torch state per worker
             with ctx.Pool(min(workers, len(todo)), initializer=_pool_init) as pool:
                 for scene_dir, info in pool.imap_unordered(_run_one, jobs):
-                    bar.update(task, advance=1, last=_summary(scene_dir, info))
+                    bar.set_postfix_str(_summary(scene_dir, info), refresh=False)
+                    bar.update(1)
         else:
             for job in jobs:
                 scene_dir, info = _run_one(job)
-                bar.update(task, advance=1, last=_summary(scene_dir, info))
+                bar.set_postfix_str(_summary(scene_dir, info), refresh=False)
+                bar.update(1)
 
 
 def _summary(scene_dir: str, info: dict[str, Any]) -> str:
@@ -401,7 +394,20 @@ def make_stages(cfg: BakeConfig, size: int, world: WorldConfig) -> list[Stage]:
 def bake(cfg: BakeConfig) -> list[Path]:
     """Bake every dataset root the config describes; returns the roots."""
     roots = []
-    from cogrnav.errors import check_out_dir, check_range
+    from cogrnav.errors import UsageError, check_out_dir, check_range
+
+    if cfg.source == "lineage" or cfg.from_ is not None:
+        from cogrnav.sources.lineage import bake_lineage
+
+        if cfg.source != "lineage" or cfg.from_ is None:
+            raise UsageError("--from DIR and --source lineage go together (docs/real-data.md)")
+        return [
+            bake_lineage(
+                cfg.from_, cfg.out, scenes=cfg.scenes, resnet_weights=cfg.resnet_weights,
+                device=cfg.perception_device or "auto", seed=cfg.seed, force=cfg.force,
+                episodes=cfg.episodes, progress=cfg.progress,
+            )
+        ]  # fmt: skip
 
     check_range("--workers", cfg.workers, low=0)
     check_range("--image-size", cfg.image_size)

@@ -285,43 +285,46 @@ class BatchedTrainer:
         expert_t: list[Tensor] = []
         timer = self.timer
         timer.lap("other")
-        for _ in range(cfg.rollout):
-            if imitate:
-                # The expert labels the state the learner is in (before it acts).
-                expert = self.expert.act({}, np.zeros(cfg.num_envs, dtype=bool))
-                expert_t.append(torch.from_numpy(expert).to(self.device))
-                timer.lap("expert")
-            with autocast(self.device, self.amp):
+        # One autocast region for the whole rollout: the bf16 copies of the weights are made
+        # once and reused by every step (a region per step re-casts them each time, which at
+        # small B costs more than bf16 saves). It closes before the loss and the update.
+        with autocast(self.device, self.amp):
+            for _ in range(cfg.rollout):
+                if imitate:
+                    # The expert labels the state the learner is in (before it acts).
+                    expert = self.expert.act({}, np.zeros(cfg.num_envs, dtype=bool))
+                    expert_t.append(torch.from_numpy(expert).to(self.device))
+                    timer.lap("expert")
                 logits, value, self.hidden = self.model(self.obs, self.hidden)  # (B, 6), (B,)
-            logits, value = logits.float(), value.float()
+                logits, value = logits.float(), value.float()
+                with torch.no_grad():
+                    action = torch.distributions.Categorical(logits=logits).sample()  # (B,)
+                timer.lap("forward")
+                if self.teacher is not None and self.t_hidden is not None:
+                    with torch.no_grad():
+                        t_logits, _, self.t_hidden = self.teacher(self.obs, self.t_hidden)
+                    teacher_t.append(t_logits.float())
+                    timer.lap("teacher")
+                raw, reward, term, trunc, infos = self.env.step(action.cpu().numpy())
+                done = torch.from_numpy(np.logical_or(term, trunc)).to(self.device)
+                timer.lap("env")
+                # Same-step autoreset: ``raw`` already starts the next episode where done.
+                self.obs = self.store.observe(raw, self.obs_dtype)
+                timer.lap("gather")
+                self.hidden = reset_hidden(self.hidden, done)
+                if self.t_hidden is not None:
+                    self.t_hidden = reset_hidden(self.t_hidden, done)
+                finished_eps.extend(envs_mod.finished_episodes(infos))
+                ep_stats = envs_mod.finished_stats(infos)
+                if ep_stats is not None:
+                    finished_stats.append(ep_stats)
+                logits_t.append(logits)
+                values_t.append(value)
+                actions_t.append(action)
+                rewards_t.append(torch.as_tensor(reward, dtype=torch.float32, device=self.device))
+                dones_t.append(done.float())
             with torch.no_grad():
-                action = torch.distributions.Categorical(logits=logits).sample()  # (B,)
-            timer.lap("forward")
-            if self.teacher is not None and self.t_hidden is not None:
-                with torch.no_grad(), autocast(self.device, self.amp):
-                    t_logits, _, self.t_hidden = self.teacher(self.obs, self.t_hidden)
-                teacher_t.append(t_logits.float())
-                timer.lap("teacher")
-            raw, reward, term, trunc, infos = self.env.step(action.cpu().numpy())
-            done = torch.from_numpy(np.logical_or(term, trunc)).to(self.device)
-            timer.lap("env")
-            # Same-step autoreset: ``raw`` already starts the next episode where done.
-            self.obs = self.store.observe(raw, self.obs_dtype)
-            timer.lap("gather")
-            self.hidden = reset_hidden(self.hidden, done)
-            if self.t_hidden is not None:
-                self.t_hidden = reset_hidden(self.t_hidden, done)
-            finished_eps.extend(envs_mod.finished_episodes(infos))
-            ep_stats = envs_mod.finished_stats(infos)
-            if ep_stats is not None:
-                finished_stats.append(ep_stats)
-            logits_t.append(logits)
-            values_t.append(value)
-            actions_t.append(action)
-            rewards_t.append(torch.as_tensor(reward, dtype=torch.float32, device=self.device))
-            dones_t.append(done.float())
-        with torch.no_grad(), autocast(self.device, self.amp):
-            _, bootstrap, _ = self.agent(self.obs, self.hidden)  # V(s_T) (B,)
+                _, bootstrap, _ = self.agent(self.obs, self.hidden)  # V(s_T) (B,)
         bootstrap = bootstrap.float()
         timer.lap("forward")
         terms = losses.total_loss(

@@ -195,7 +195,7 @@ class TrainConfig:
     """Evaluation episode cap (None: the evaluation runner's default per family/room)."""
 
     progress: bool = True
-    """Show the rich progress bar (frames, frames/s, episodes, SR, SPL, ETA)."""
+    """Show the progress bar on stderr (tqdm: frames, frames/s, episodes, SR, SPL, ETA)."""
 
     resume: bool = False
     """Continue the run in ``out`` from its latest checkpoint (exact for the batched trainer).

@@ -163,49 +163,33 @@ def read_metrics(run: Path) -> list[dict[str, Any]]:
 
 
 class Progress:
-    """A rich progress bar: frames, frames/s, episodes, SR, SPL, ETA. No-op when disabled."""
+    """A tqdm bar on stderr: frames, frames/s, episodes, SR, SPL, ETA. No-op when disabled."""
 
     def __init__(
         self, total: int, start: int = 0, enabled: bool = True, title: str = "train"
     ) -> None:
         self.enabled = enabled and sys.stderr.isatty()
         self._bar: Any = None
-        self._task: Any = None
         if not self.enabled:
             return
-        from rich.progress import (
-            BarColumn,
-            MofNCompleteColumn,
-            TextColumn,
-            TimeElapsedColumn,
-            TimeRemainingColumn,
-        )
-        from rich.progress import Progress as RichProgress
+        from tqdm import tqdm
 
-        self._bar = RichProgress(
-            TextColumn("[bold]{task.description}"),
-            BarColumn(),
-            MofNCompleteColumn(),
-            TextColumn("{task.fields[fps]:>7.0f} f/s"),
-            TextColumn("ep {task.fields[episodes]}"),
-            TextColumn("SR {task.fields[sr]:.2f} SPL {task.fields[spl]:.2f}"),
-            TimeElapsedColumn(),
-            TextColumn("ETA"),
-            TimeRemainingColumn(),
-            transient=False,
-        )
-        self._bar.start()
-        self._task = self._bar.add_task(
-            title, total=total, completed=start, fps=0.0, episodes=0, sr=0.0, spl=0.0
-        )
+        self._bar = tqdm(
+            total=total, initial=start, desc=title, unit="f", unit_scale=True, file=sys.stderr,
+            dynamic_ncols=True, smoothing=0.1,
+        )  # fmt: skip
 
     def update(self, frames: int, **fields: Any) -> None:
         if self._bar is not None:
-            self._bar.update(self._task, completed=frames, **fields)
+            self._bar.update(max(0, int(frames) - int(self._bar.n)))
+            if fields:
+                post = {"ep": fields.get("episodes", 0)}
+                post |= {k: f"{float(fields[k]):.2f}" for k in ("sr", "spl") if k in fields}
+                self._bar.set_postfix(post, refresh=False)
 
     def close(self) -> None:
         if self._bar is not None:
-            self._bar.stop()
+            self._bar.close()
             self._bar = None
 
 

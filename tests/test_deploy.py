@@ -118,6 +118,17 @@ def test_agent_steps_and_refuses(smoke_root: Path, run_dir: Path, coco_detr: Pat
     oracle = load_online_agent(run_dir, smoke_root)
     with pytest.raises(UsageError, match="id buffer"):
         oracle.step(frame, "Television")
+    # The prior: the checkpoint's own (zeros for gal_tvd) passes, another one is refused.
+    from cogrnav.commonsense.prior import save_prior, uniform_prior
+
+    fam = OfflineDataset(smoke_root).family
+    zeros = uniform_prior(list(fam.targets), list(fam.categories))
+    save_prior(zeros, run_dir.parent / "zeros.json")
+    load_online_agent(run_dir, smoke_root, prior=run_dir.parent / "zeros.json")
+    zeros.matrix[0, 0] = 0.5
+    save_prior(zeros, run_dir.parent / "other.json")
+    with pytest.raises(DataError, match="not the one"):
+        load_online_agent(run_dir, smoke_root, prior=run_dir.parent / "other.json")
     # Family / perception mismatches.
     _, info = load_agent(run_dir)
     ds = OfflineDataset(smoke_root)

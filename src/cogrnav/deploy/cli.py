@@ -42,6 +42,8 @@ class SimConfig:
     saved facebook/detr-resnet-50), none"""
     allow_detector_mismatch: bool = False
     """run a detector other than the one the checkpoint was trained on"""
+    prior: Path | None = None
+    """a prior file to check against the checkpoint's stored prior (refused when they differ)"""
     compare_detector: str | None = None
     """also run the continuous rows with this detector (e.g. dataset: the learned DETR beside
     the oracle); implies --allow-detector-mismatch for it"""
@@ -92,6 +94,8 @@ class BagConfig:
     """online detector: dataset, hf:FOLDER, none (oracle needs the simulator)"""
     allow_detector_mismatch: bool = False
     """run a detector other than the one the checkpoint was trained on"""
+    prior: Path | None = None
+    """a prior file to check against the checkpoint's stored prior (refused when they differ)"""
     storage: str = "mcap"
     """output storage: mcap or sqlite3"""
     linear_speed: float = 0.2
@@ -142,6 +146,7 @@ def run_sim(cfg: SimConfig, echo: bool = True) -> dict[str, Any]:
         cfg.data,
         cfg.detector,
         cfg.device,
+        prior=cfg.prior,
         allow_detector_mismatch=cfg.allow_detector_mismatch,
     )
     from cogrnav.offline.reader import OfflineDataset
@@ -254,6 +259,7 @@ def run_bag(cfg: BagConfig, echo: bool = True) -> dict[str, Any]:
         cfg.data,
         cfg.detector,
         cfg.device,
+        prior=cfg.prior,
         allow_detector_mismatch=cfg.allow_detector_mismatch,
     )
     summary = run_on_bag(

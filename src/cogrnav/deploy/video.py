@@ -35,6 +35,10 @@ def _topdown(
         d.polygon([px(*c) for c in o.corners_xz()], fill=colour)
     for w in scene.walls:
         d.line([px(w.x0, w.z0), px(w.x1, w.z1)], fill=(30, 30, 30), width=2)
+    for o in scene.objects:  # targets on top of the walls (wall-mounted ones), at least a dot
+        if o.type == target:
+            cx, cy = px(o.center[0], o.center[2])
+            d.ellipse([cx - 4, cy - 4, cx + 4, cy + 4], outline=(220, 40, 40), width=2)
     return img, tx
 
 

@@ -1,6 +1,7 @@
 """Env throughput, side by side in one run: the single gym env, the batched env returning full
-observations, the batched env returning view indices (``observations="indices"``), and the
-resident feature store's gather (observations/s, float32 and bf16).
+observations, the batched env returning view indices (``observations="indices"``, with the
+sequential and the vectorised ``fast_episodes`` sampler), and the resident feature store's gather
+(observations/s, float32 and bf16).
 
     python benchmarks/bench_env.py                      # on a tiny generated dataset
     python benchmarks/bench_env.py --data data/quick --seconds 3
@@ -74,7 +75,9 @@ def _bench_single(ds: OfflineDataset, cfg: BenchConfig) -> float:
     return n / (time.perf_counter() - t0)
 
 
-def _bench_batched(ds: OfflineDataset, cfg: BenchConfig, B: int, indices: bool = False) -> float:
+def _bench_batched(
+    ds: OfflineDataset, cfg: BenchConfig, B: int, indices: bool = False, fast: bool = False
+) -> float:
     env = BatchedObjectNav(
         ds,
         B,
@@ -84,6 +87,7 @@ def _bench_batched(ds: OfflineDataset, cfg: BenchConfig, B: int, indices: bool =
             obs_features=cfg.obs_features,
             float32_cache=cfg.float32_cache,
             observations="indices" if indices else "full",
+            fast_episodes=fast,
         ),
     )
     rng = np.random.default_rng(0)
@@ -148,11 +152,11 @@ def main(argv: list[str] | None = None) -> int:
     for B in cfg.batch_sizes:
         r = _bench_batched(ds, cfg, B)
         table.add_row("BatchedObjectNav", str(B), f"{r:,.0f}", f"{r / B:,.0f}", f"{r / single:.1f}")
-    for B in cfg.index_batch_sizes:
-        r = _bench_batched(ds, cfg, B, indices=True)
-        table.add_row(
-            "BatchedObjectNav (indices)", str(B), f"{r:,.0f}", f"{r / B:,.0f}", f"{r / single:.1f}"
-        )
+    for fast in (False, True):
+        name = "BatchedObjectNav (indices" + (", fast_episodes)" if fast else ")")
+        for B in cfg.index_batch_sizes:
+            r = _bench_batched(ds, cfg, B, indices=True, fast=fast)
+            table.add_row(name, str(B), f"{r:,.0f}", f"{r / B:,.0f}", f"{r / single:.1f}")
     Console().print(table)
     if cfg.obs_features:
         Console().print(_bench_gather(ds, cfg))

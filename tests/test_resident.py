@@ -223,3 +223,15 @@ def test_trainer_logs_phase_times_on_the_resident_path(tmp_path: Path, amp: str)
     assert all(all(r[f"time/{p}"] >= 0 for p in phases) for r in rows)
     assert sum(r["time/forward"] for r in rows) > 0 and sum(r["time/env"] for r in rows) > 0
     assert all(np.isfinite(r["loss/total"]) for r in rows)
+
+
+@pytest.mark.slow
+def test_trainer_with_torch_compile(tmp_path: Path) -> None:
+    """``--compile`` trains (slow: compilation takes about a minute on 2 cores)."""
+    from tests.test_train_helpers import make_data, small
+
+    from cogrnav.train.launch import train
+
+    data, prior = make_data(tmp_path)
+    res = train(small(data, tmp_path / "run", variant="gal_tvd", compile=True), echo=False)
+    assert res["frames"] >= 96

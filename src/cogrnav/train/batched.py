@@ -69,6 +69,17 @@ def _detach(h: Hidden) -> Hidden:
     return h[0].detach(), h[1].detach()
 
 
+def _adam(params: Any, lr: float) -> torch.optim.Optimizer:
+    """Adam with the fused kernel where torch has one for the device (CPU and CUDA in torch
+    >= 2.4): one pass over all parameters instead of a few per tensor group. Measured on the
+    dev VM for the 3.9M-parameter paper-size model: 4.7 ms a step against 13.7 ms (foreach)."""
+    params = list(params)
+    try:
+        return torch.optim.Adam(params, lr=lr, fused=True)
+    except (RuntimeError, TypeError, ValueError):
+        return torch.optim.Adam(params, lr=lr)
+
+
 class PhaseTimer:
     """Wall time per phase of the loop (env, gather, forward, backward, ...), summed until read.
 
@@ -116,6 +127,10 @@ class BatchedTrainer:
         agent, self.model_build = build_for_family(mcfg, family, prior)
         self.agent: Agent = agent.to(self.device)
         self.model: nn.Module = self.agent
+        if cfg.compile and not self.info.enabled:
+            # Only the learner's step is compiled; state dicts, the teacher and the bootstrap
+            # pass use the plain module (same parameters).
+            self.model = torch.compile(self.agent)  # type: ignore[assignment]
         if self.info.enabled:
             from torch.nn.parallel import DistributedDataParallel as DDP
 
@@ -125,7 +140,7 @@ class BatchedTrainer:
                 device_ids=[self.device.index] if self.device.type == "cuda" else None,
                 forward_sync_buffers=False,
             )
-        self.optimizer = torch.optim.Adam(self.agent.parameters(), lr=cfg.lr)
+        self.optimizer = _adam(self.agent.parameters(), cfg.lr)
         self.weights = losses.LossWeights(
             actor=cfg.actor_coef,
             critic=cfg.value_coef,

@@ -174,6 +174,12 @@ class TrainConfig:
     one-by-one sampler, a different random stream, no per-episode Python work. False restores
     the sequential sampler of earlier versions."""
 
+    compile: bool = False
+    """Batched trainer: ``torch.compile`` the learner (not under torchrun). Measured on the 2-core
+    dev VM (quick-size COGR+TVD, 64 envs, bf16): model throughput +20 % (2,459 -> 2,958
+    frames/s) after ~48 s of compilation, so it pays for runs of ~500k frames and more, not for
+    the quick preset's 90k (docs/benchmarks.md)."""
+
     amp: Literal["auto", "off", "bf16"] = "auto"
     """Batched trainer: run the model under bf16 autocast. ``auto`` = bf16 where the hardware has
     bf16 matrix units (Intel AMX / AVX512-BF16 CPUs, bf16-capable GPUs), else float32; ``off`` =
@@ -306,7 +312,11 @@ PRESETS: dict[str, dict[str, Any]] = {
     ),
     # Minutes on 2 CPU cores: the new user's first job (`cogrnav run --preset quick`).
     "quick": dict(
-        num_envs=16,
+        # 64 envs, bf16 (amp auto): measured with benchmarks/check_quick_sr.py (GAL+TVD, 2 seeds,
+        # 200 val episodes, 2026-12-15): val SR 34.5 % with the earlier 16 envs in float32,
+        # 44.0 % with 16 envs in bf16, 37.0 % with 64 envs in bf16 at 2x the frames/s, and
+        # 7.8 % with 128 envs (too few updates in 90k frames). docs/benchmarks.md.
+        num_envs=64,
         rollout=5,
         total_frames=90_000,
         # Training aids of the model (off in `paper`): the target's own detection slot fed to the

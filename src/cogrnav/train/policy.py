@@ -85,11 +85,13 @@ class Policy:
         self.hidden: Hidden | None = None
         self.amp = amp  # autocast dtype (None: float32, the reference evaluation)
         self.store: Any = None
+        self.env: Any = None
 
     def bind(self, env: Any) -> None:
         """Attach to a batched env; in ``indices`` mode gather its scenes' resident features."""
         self.hidden = None
         self.store = None
+        self.env = env
         if getattr(env, "indices", False):
             from cogrnav.envs.features import cached_store
             from cogrnav.precision import store_dtype
@@ -111,6 +113,12 @@ class Policy:
         self, obs: Mapping[str, Any], done_mask: np.ndarray | Tensor | None = None
     ) -> Tensor:
         """Action logits (B, 6) for one step (advances the recurrent state)."""
+        active = getattr(self.env, "active", None) if "view" in obs else None
+        if active is not None and 0 < int(active.sum()) < len(active) == len(obs["view"]):
+            return self._logits_active(obs, done_mask, np.flatnonzero(active))
+        return self._logits(obs, done_mask)
+
+    def _logits(self, obs: Mapping[str, Any], done_mask: np.ndarray | Tensor | None) -> Tensor:
         if "view" in obs:
             if self.store is None:
                 raise RuntimeError(
@@ -132,6 +140,32 @@ class Policy:
         with autocast(self.device, self.amp):
             logits, _, self.hidden = self.agent(t, self.hidden)
         return logits.float()
+
+    def _logits_active(
+        self, obs: Mapping[str, Any], done_mask: np.ndarray | Tensor | None, rows: np.ndarray
+    ) -> Tensor:
+        """:meth:`logits` for the active slots only (the tail of a fixed episode list, where
+        most slots have nothing left to run): gather, forward and state update on ``rows``;
+        the other slots get zero logits (their actions are ignored) and keep their state."""
+        b = len(np.asarray(obs["view"]))
+        sub = {
+            k: np.asarray(obs[k])[rows]
+            for k in ("view", "target", "target_category", "prev_action")
+        }
+        mask = None if done_mask is None else np.asarray(done_mask)[rows]
+        if self.hidden is None or self.hidden[0].shape[0] != b:
+            self.hidden = self.agent.initial_state(b, self.device)
+        full = self.hidden
+        idx = torch.as_tensor(rows, device=self.device)
+        self.hidden = (full[0].index_select(0, idx), full[1].index_select(0, idx))
+        try:
+            sub_logits = self._logits(sub, mask)  # (A, 6); advances the sub-batch state
+        finally:
+            h, c = self.hidden
+            self.hidden = (full[0].index_copy(0, idx, h), full[1].index_copy(0, idx, c))
+        out = sub_logits.new_zeros(b, sub_logits.shape[-1])
+        out[idx] = sub_logits
+        return out
 
     def act(
         self, obs: Mapping[str, Any], done_mask: np.ndarray | Tensor | None = None

@@ -1,7 +1,8 @@
 """``--amp``: the one place that decides whether the model runs under bf16 autocast.
 
-bf16 pays on CPUs whose matrix units take it natively (Intel AMX / AVX512-BF16): measured on the
-2-core Xeon dev VM, a 6,272 x 512 x 64 matmul takes 3.1 ms in fp32 and 0.5 ms in bf16. Elsewhere
+bf16 pays on CPUs whose matrix units take it natively (Intel AMX / AVX512-BF16): on the 2-core
+Xeon dev VM the visual projection's 6,272 x 512 x 64 matmul takes 3.05 ms in fp32 and 0.55 ms in
+bf16 (``benchmarks/bench_kernels.py``, docs/benchmarks.md). Elsewhere
 (no bf16 units) it is emulated and slower, so ``auto`` enables it only where it exists. On CUDA,
 ``auto`` uses bf16 on GPUs that support it. Parameters, optimizer state, losses and the LSTM stay
 float32 (autocast), so only the matmul inputs are rounded.

@@ -40,7 +40,8 @@ def pointwise(conv: nn.Conv2d, visual: Tensor) -> Tensor:
     Same result as ``conv(visual).flatten(2).transpose(1, 2)``, but it reads the map channels-last,
     which is free when ``visual`` is a channels-last view (the resident feature store's layout,
     ``cogrnav.envs.features``) and lets a bf16 map go straight into an AMX / tensor-core GEMM
-    (measured 5.7 ms -> 0.7 ms for B = 128 on one Xeon core, docs/benchmarks.md). The parameters
+    (``benchmarks/bench_kernels.py``, one Xeon core, B = 128: 4.8 ms as ``Conv2d`` in fp32, 0.55 ms
+    as this matmul in bf16; docs/benchmarks.md). The parameters
     stay those of ``nn.Conv2d``, so checkpoints are unchanged.
     """
     b, c, h, w = visual.shape

@@ -3,12 +3,19 @@
 Verbs are imported lazily so that ``cogrnav --help`` is instant and a broken optional stage
 cannot take the others down. Every verb shares one exit-code scheme (:mod:`cogrnav.errors`):
 0 success, 1 data error, 2 usage error, 3 training diverged.
+
+Messages: every module logs through its own stdlib logger under ``cogrnav.*``
+(``logging.getLogger(__name__)``); :func:`setup_logging` gives the ``cogrnav`` logger its one
+handler (plain lines on stderr), and every long verb's ``--quiet`` raises it to warnings only.
+Results (tables, reports, JSON) stay on stdout; progress bars are on stderr (``--no-progress``).
 """
 
 from __future__ import annotations
 
 import importlib
+import logging
 import sys
+from typing import Any
 
 VERBS: dict[str, tuple[str, str]] = {
     "bake": ("cogrnav.sources.bake:main", "bake scenes into the offline dataset"),
@@ -34,6 +41,39 @@ VERBS: dict[str, tuple[str, str]] = {
 }
 
 
+class _StderrHandler(logging.Handler):
+    """Plain lines on the *current* ``sys.stderr`` (so a redirected or captured one works too)."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            sys.stderr.write(self.format(record) + "\n")
+            sys.stderr.flush()
+        except Exception:  # logging must never take a verb down
+            self.handleError(record)
+
+
+def setup_logging(quiet: bool = False) -> logging.Logger:
+    """Configure the ``cogrnav`` logger once (its one handler) and set its level: INFO, or
+    WARNING with ``quiet``. Safe to call again: later calls only change the level."""
+    root = logging.getLogger("cogrnav")
+    if not any(isinstance(h, _StderrHandler) for h in root.handlers):
+        h = _StderrHandler()
+        h.setFormatter(logging.Formatter("%(message)s"))
+        root.addHandler(h)
+    root.setLevel(logging.WARNING if quiet else logging.INFO)
+    return root
+
+
+def apply_quiet(cfg: Any) -> Any:
+    """A verb's ``--quiet`` / ``--no-progress``: set the log level from ``cfg.quiet`` and turn
+    ``cfg.progress`` off under ``--quiet`` (quiet = warnings and errors only, no bars)."""
+    quiet = bool(getattr(cfg, "quiet", False))
+    setup_logging(quiet)
+    if quiet and hasattr(cfg, "progress"):
+        cfg.progress = False
+    return cfg
+
+
 def _usage() -> str:
     lines = ["usage: cogrnav <verb> [options]   (cogrnav <verb> --help for a verb's options)", ""]
     lines += [f"  {v:<12} {h}" for v, (_, h) in VERBS.items()]
@@ -51,6 +91,7 @@ def main(argv: list[str] | None = None) -> int:
         print(__version__)
         return 0
     verb, rest = argv[0], argv[1:]
+    setup_logging()
     if verb not in VERBS:
         print(f"cogrnav: unknown verb {verb!r}\n\n{_usage()}", file=sys.stderr)
         return 2

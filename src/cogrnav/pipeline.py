@@ -8,20 +8,28 @@
 4. score every checkpoint on val, the best on test; tables I-IV, curves, trajectories -> OUT/report
 
 Every step is resumable: re-running the same command skips what is finished and continues a
-killed bake or training run. No download and no API key are needed: the default prior is the
+killed bake or training run, but only what was made from the same inputs: a prior is rebuilt and
+a run is refused, with a message, when its config, dataset or prior file changed
+(``cogrnav.fingerprint``). No download and no API key are needed: the default prior is the
 offline sentence-embedding stand-in (labelled as such), not an LLM.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import logging
 import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import tyro
+
+if TYPE_CHECKING:
+    from cogrnav.train.config import TrainConfig
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -63,30 +71,134 @@ class RunConfig:
     """GloVe file for the node features (e.g. glove.6B.300d.txt; needed by `--preset paper`,
     whose model uses the paper's 300-d vectors). None: the bundled 50-d vectors."""
     progress: bool = True
-    """Progress bars."""
+    """Progress bars (stderr); ``--no-progress`` hides them."""
+    quiet: bool = False
+    """Print only the tables, warnings and errors: no status lines, no progress bars."""
+
+    def validate(self) -> None:
+        """Range-check the numeric flags (:class:`~cogrnav.errors.UsageError` naming the flag)."""
+        from cogrnav.errors import UsageError, check_range
+
+        check_range("--total-frames", self.total_frames)
+        if not self.seeds:
+            raise UsageError("--seeds needs at least one seed, e.g. --seeds 0 1")
+        for s in self.seeds:
+            check_range("--seeds", s, low=0)
+        from cogrnav.models.config import VARIANTS
+
+        known = (*VARIANTS, "pr")
+        bad = [v for v in self.variants if v not in known]
+        if bad or not self.variants:
+            raise UsageError(
+                f"--variants {' '.join(bad) if bad else '(none)'}: choose from {' '.join(known)}"
+            )
 
 
 def _say(msg: str) -> None:
-    from rich.console import Console
-
-    Console(stderr=True).rule(f"[bold]{msg}")
+    log.info(f"== {msg} ==")
 
 
-def build_prior(source: str, family: str, out: Path, data: Path) -> Path:
-    """Build (or reuse) the prior file of one source."""
+def build_prior(source: str, family: str, out: Path, data: Path, quiet: bool = False) -> Path:
+    """Build (or reuse) the prior file of one source.
+
+    An existing file is reused only while what built it is unchanged (``PRIOR.inputs.json``:
+    source, family and, for ``scenes``, the dataset); otherwise it is rebuilt, with a line
+    saying why. A file from before these records existed is reused for ``embedding`` /
+    ``uniform`` (its name states all they depend on) and rebuilt for ``scenes``."""
     from cogrnav.commonsense.cli import main as commonsense
+    from cogrnav.fingerprint import dataset_id, differences, read_inputs
+    from cogrnav.offline.io import write_json_atomic
 
     path = out / f"{source}_{family}.json"
+    side = prior_inputs_path(path)
+    want = {
+        "source": source,
+        "family": family,
+        "data": dataset_id(data) if source == "scenes" else None,
+    }
     if path.exists():
-        return path
+        have = read_inputs(side)
+        if have == want or (have is None and source != "scenes"):
+            if have is None:
+                write_json_atomic(side, want, indent=1)
+            return path
+        why = "no record of its dataset" if have is None else "; ".join(differences(have, want))
+        log.warning(f"cogrnav run: rebuilding {path} ({why})")
+        side.unlink(missing_ok=True)
     args = ["build", "--source", source, "--family", family, "--out", str(path)]
     args += ["--heatmap", str(path.with_suffix(".png"))]
     if source == "scenes":
         args += ["--data", str(data), "--scenes-allow-unseen"]
+    if quiet:
+        args.append("--quiet")
     rc = commonsense(args)
     if rc:
         raise SystemExit(f"cogrnav run: building the {source} prior failed (exit {rc})")
+    write_json_atomic(side, want, indent=1)
     return path
+
+
+def prior_inputs_path(prior: Path) -> Path:
+    """``priors/embedding_ithor.json`` -> ``priors/embedding_ithor.inputs.json``."""
+    return prior.with_name(prior.stem + ".inputs.json")
+
+
+# TrainConfig fields that do not change what a run learns (how it is shown or where it runs), and
+# the paths, which are compared by content (run.json ``inputs``) instead.
+_NOT_COMPARED = (
+    "out", "data", "prior", "teacher", "progress", "quiet", "device", "threads", "resume",
+    "force", "tags", "preset", "eval_episodes", "eval_max_steps",
+)  # fmt: skip
+
+
+def reuse_problems(run_dir: Path, want: TrainConfig) -> list[str]:
+    """Why the run in ``run_dir`` (finished or resumable) is not the run ``want`` (a
+    :class:`~cogrnav.train.config.TrainConfig`) describes: config fields and, from run.json
+    ``inputs``, the dataset and the prior file's sha256 (for the COGR variants). Empty when it
+    is, or when there is no run yet."""
+    from cogrnav.fingerprint import differences
+    from cogrnav.models.config import ModelConfig
+    from cogrnav.train.config import TrainConfig
+    from cogrnav.train.launch import dataset_family, train_inputs
+    from cogrnav.train.run import read_run_info
+
+    if not (run_dir / "config.json").is_file():
+        return []
+    try:
+        stored = TrainConfig.load(run_dir / "config.json")
+    except (ValueError, TypeError, OSError) as e:
+        return [f"config.json cannot be read ({e})"]
+    want = want.resolved_for(dataset_family(want.data))
+    a, b = stored.to_dict(), want.to_dict()
+    for d in (a, b):
+        for k in _NOT_COMPARED:
+            d.pop(k, None)
+        d.update({f"model.{k}": v for k, v in d.pop("model").items()})  # name the switch
+    problems = differences(a, b)
+    rec = read_run_info(run_dir).get("inputs")
+    if isinstance(rec, dict):
+        now = train_inputs(want)
+        keys = ["data"] + (
+            ["prior_sha256"] if ModelConfig.preset(want.variant).uses_commonsense else []
+        )
+        problems += differences({k: rec.get(k) for k in keys}, {k: now[k] for k in keys})
+    elif not problems:
+        log.warning(
+            f"cogrnav run: {run_dir} predates input records; its config matches, its dataset "
+            "and prior file cannot be checked"
+        )
+    return problems
+
+
+def check_reusable(run_dir: Path, want: TrainConfig) -> None:
+    """Refuse (SystemExit with a message) to reuse or resume a run made from other inputs."""
+    problems = reuse_problems(run_dir, want)
+    if problems:
+        raise SystemExit(
+            f"cogrnav run: {run_dir} was trained from other inputs than this command asks for "
+            f"({'; '.join(problems)}). Delete that folder to train it again, choose another "
+            "--out, or repeat the command that made it."
+        )
 
 
 def run(cfg: RunConfig) -> Path:
@@ -97,6 +209,7 @@ def run(cfg: RunConfig) -> Path:
     from cogrnav.train.launch import train, train_pr
     from cogrnav.train.run import read_run_info
 
+    cfg.validate()
     t0 = time.perf_counter()
     out = cfg.out
     if cfg.data is None:
@@ -109,6 +222,7 @@ def run(cfg: RunConfig) -> Path:
                 shift=cfg.shift,
                 split_scheme=cfg.split_scheme,
                 progress=cfg.progress,
+                quiet=cfg.quiet,
             )
         )
     else:
@@ -118,9 +232,9 @@ def run(cfg: RunConfig) -> Path:
     if cfg.prior_file is not None:
         priors[cfg.prior_file.stem] = cfg.prior_file
     else:
-        priors[cfg.prior] = build_prior(cfg.prior, cfg.family, out / "priors", data)
+        priors[cfg.prior] = build_prior(cfg.prior, cfg.family, out / "priors", data, cfg.quiet)
     for src in cfg.extra_priors:
-        priors[src] = build_prior(src, cfg.family, out / "priors", data)
+        priors[src] = build_prior(src, cfg.family, out / "priors", data, cfg.quiet)
     main_prior = next(iter(priors.values()))
 
     _say("3/4 train")
@@ -140,6 +254,7 @@ def run(cfg: RunConfig) -> Path:
             "trainer": cfg.trainer,
             "device": cfg.device,
             "progress": cfg.progress,
+            "quiet": cfg.quiet,
             "tags": {"pipeline": cfg.preset},
         }
         if cfg.total_frames:
@@ -150,12 +265,18 @@ def run(cfg: RunConfig) -> Path:
                 tcfg, model=dataclasses.replace(tcfg.model, glove_file=str(cfg.glove_file))
             )
         if what == "pr":
+            from cogrnav.train.launch import pr_stage_configs
+
+            s1, s2 = pr_stage_configs(dataclasses.replace(tcfg, out=run_dir))
+            check_reusable(run_dir / "stage1", s1)
+            check_reusable(run_dir / "stage2", s2)
             if read_run_info(run_dir / "stage2").get("status") == "done":
                 continue
             train_pr(
                 dataclasses.replace(tcfg, resume=(run_dir / "stage1" / "config.json").exists())
             )
         else:
+            check_reusable(run_dir, dataclasses.replace(tcfg, variant=what))
             if read_run_info(run_dir).get("status") == "done":
                 continue
             tcfg = dataclasses.replace(
@@ -170,7 +291,7 @@ def run(cfg: RunConfig) -> Path:
     )
     for md in sorted(rep.glob("table*.md")):
         print(md.read_text())
-    print(f"\ncogrnav run: done in {(time.perf_counter() - t0) / 60:.1f} min; report in {rep}")
+    log.info(f"cogrnav run: done in {(time.perf_counter() - t0) / 60:.1f} min; report in {rep}")
     return rep
 
 
@@ -181,5 +302,7 @@ def main(argv: list[str] | None = None) -> int:
         prog="cogrnav run",
         description=__doc__,
     )
-    run(cfg)
+    from cogrnav.cli import apply_quiet
+
+    run(apply_quiet(cfg))
     return 0

@@ -11,6 +11,7 @@ Passing an LLM option (--llm-base-url, --llm-model) without --source builds the 
 
 from __future__ import annotations
 
+import logging
 import sys
 import time
 from collections.abc import Callable
@@ -22,6 +23,8 @@ import tyro
 
 from cogrnav.categories import FAMILIES
 from cogrnav.commonsense.prior import Prior, PriorError, load_prior, save_prior, uniform_prior
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -78,8 +81,10 @@ class BuildCfg:
     """Leave never-seen targets/categories at 0 (listed in provenance) instead of failing."""
     heatmap: Path | None = None
     """Also write the Fig. 4 heatmap PNG here."""
+    progress: bool = True
+    """Show the LLM query progress bar (stderr); ``--no-progress`` hides it."""
     quiet: bool = False
-    """No progress bar."""
+    """Print only warnings and errors: no status lines, no progress bar."""
 
 
 @dataclass
@@ -156,20 +161,22 @@ def _build(cfg: BuildCfg) -> int:
             seed=cfg.seed,
         )
         cache = cfg.cache or cfg.out.with_suffix(".cache.jsonl")
-        prior = build_llm_prior(lcfg, targets, cats, str(cache), progress=not cfg.quiet)
+        prior = build_llm_prior(
+            lcfg, targets, cats, str(cache), progress=cfg.progress and not cfg.quiet
+        )
     prior.provenance.setdefault("family", cfg.family)
     prior.provenance["build_seconds"] = round(time.perf_counter() - t0, 2)
     save_prior(prior, cfg.out)
-    print(f"wrote {cfg.out}: {len(targets)} targets x {len(cats)} categories; {prior.label}")
+    log.info(f"wrote {cfg.out}: {len(targets)} targets x {len(cats)} categories; {prior.label}")
     if prior.provenance.get("stand_in"):
-        print(
+        log.warning(
             "note: this prior is a WEAK STAND-IN computed without an LLM; for the paper's prior "
             "use --source llm (see docs/commonsense.md)"
         )
     if cfg.heatmap is not None:
         from cogrnav.commonsense.heatmap import render_heatmap
 
-        print(f"wrote {render_heatmap(prior, cfg.heatmap)}")
+        log.info(f"wrote {render_heatmap(prior, cfg.heatmap)}")
     return 0
 
 
@@ -257,7 +264,9 @@ def resolve_source(cfg: BuildCfg, argv: list[str]) -> BuildCfg:
             f"{' and '.join(llm)} only apply to --source llm, but --source {cfg.source} was given; "
             f"pass --source llm to build the LLM prior, or drop {' '.join(llm)}"
         )
-    print(f"cogrnav commonsense: {' and '.join(llm)} given: building the LLM prior (--source llm)")
+    log.info(
+        f"cogrnav commonsense: {' and '.join(llm)} given: building the LLM prior (--source llm)"
+    )
     return dataclasses.replace(cfg, source="llm")
 
 
@@ -275,6 +284,9 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         if isinstance(cfg, BuildCfg):
+            from cogrnav.cli import apply_quiet
+
+            apply_quiet(cfg)
             try:
                 cfg = resolve_source(cfg, argv)
             except UsageError as e:

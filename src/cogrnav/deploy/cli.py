@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,6 +20,8 @@ from typing import Annotated, Any
 import tyro
 
 from cogrnav.errors import UsageError, check_range
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -71,6 +74,10 @@ class SimConfig:
     """torch device: cpu, cuda, auto"""
     threads: int = 1
     """torch CPU threads (1 is often fastest on a shared machine)"""
+    progress: bool = True
+    """print a line per finished episode; --no-progress hides them"""
+    quiet: bool = False
+    """print only the gap table, warnings and errors: no status or per-episode lines"""
 
 
 @dataclass
@@ -106,6 +113,10 @@ class BagConfig:
     """torch device: cpu, cuda, auto"""
     threads: int = 1
     """torch CPU threads"""
+    progress: bool = True
+    """accepted like every long verb's --no-progress (this subcommand shows no bar)"""
+    quiet: bool = False
+    """print only the summary, warnings and errors"""
 
 
 def _fmt(x: float) -> str:
@@ -209,7 +220,7 @@ def run_sim(cfg: SimConfig, echo: bool = True) -> dict[str, Any]:
     for ag, kind, suffix in agents:
         for name, a, video_dir, fname in settings:
             if echo:
-                print(f"{name}, {kind} detector: {len(episodes)} episodes", flush=True)
+                log.info(f"{name}, {kind} detector: {len(episodes)} episodes")
             recs = evaluate_continuous(
                 ag,
                 ds,
@@ -220,7 +231,7 @@ def run_sim(cfg: SimConfig, echo: bool = True) -> dict[str, Any]:
                 cfg.max_steps,
                 cfg.split,
                 None if video_dir is None else video_dir.with_name(video_dir.name + suffix),
-                progress=echo,
+                progress=echo and cfg.progress,
             )
             write_records(out / fname.replace(".jsonl", f"{suffix}.jsonl"), recs)
             rows.append((name, kind, summarize(recs)))
@@ -236,8 +247,8 @@ def run_sim(cfg: SimConfig, echo: bool = True) -> dict[str, Any]:
     (out / "gap.json").write_text(json.dumps(result, indent=1, default=str))
     if echo:
         print(f"\nSim-to-continuous gap ({cfg.split}, camera height {camera}):\n{table}")
-        print(
-            f"\nwrote {out / 'gap.json'}" + (f" and {out / 'videos'}/*.gif" if cfg.videos else "")
+        log.info(
+            f"wrote {out / 'gap.json'}" + (f" and {out / 'videos'}/*.gif" if cfg.videos else "")
         )
     return result
 
@@ -288,6 +299,9 @@ def main(argv: list[str] | None = None) -> int:
         )
         return 0 if not argv or argv[0] in ("-h", "--help") else 2
     cfg: Any = tyro.cli(subs[argv[0]], args=argv[1:], prog=f"cogrnav deploy {argv[0]}")
+    from cogrnav.cli import apply_quiet
+
+    apply_quiet(cfg)
     if isinstance(cfg, SimConfig):
         run_sim(cfg)
     else:

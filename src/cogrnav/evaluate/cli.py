@@ -9,6 +9,7 @@ conflicting flag, e.g. --checkpoint with --agent random).
 
 from __future__ import annotations
 
+import logging
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,6 +26,8 @@ from cogrnav.evaluate.metrics import print_summary, summarize, write_records
 from cogrnav.evaluate.runner import evaluate
 from cogrnav.offline.errors import DatasetError
 from cogrnav.offline.reader import OfflineDataset
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -53,7 +56,9 @@ class EvalConfig:
     device: str = "cpu"
     """torch device of the checkpoint policy: auto (CUDA when available), cpu, cuda, cuda:N"""
     progress: bool = True
-    """show a progress bar"""
+    """show a progress bar (stderr); --no-progress hides it"""
+    quiet: bool = False
+    """print only the results table, warnings and errors: no status lines, no progress bar"""
 
     def validate(self) -> None:
         """Range-check counts and reject conflicting flags (:class:`~cogrnav.errors.UsageError`)."""
@@ -90,7 +95,10 @@ def load_checkpoint_policy(path: Path, device: str) -> Policy:
 
 
 def main(argv: list[str] | None = None) -> int:
-    cfg = tyro.cli(EvalConfig, args=argv)
+    cfg = tyro.cli(EvalConfig, args=argv, prog="cogrnav eval")
+    from cogrnav.cli import apply_quiet
+
+    apply_quiet(cfg)
     try:
         cfg.validate()
         resolve_device(cfg.device)
@@ -147,5 +155,5 @@ def main(argv: list[str] | None = None) -> int:
         summarize(records),
         title=f"{cfg.agent} on {ds.root} / {cfg.split} ({len(records)} episodes)",
     )
-    print(f"per-episode records: {out}")
+    log.info(f"per-episode records: {out}")
     return 0

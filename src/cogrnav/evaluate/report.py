@@ -25,6 +25,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import logging
 import math
 import sys
 from collections.abc import Sequence
@@ -34,6 +35,7 @@ from typing import Any, Literal
 
 import tyro
 
+log = logging.getLogger(__name__)
 FAMILY_TITLES = {"ithor": "AI2-Thor", "robothor": "RoboThor"}
 METRICS = (("sr", "all"), ("sr", "l5"), ("spl", "all"), ("spl", "l5"))
 
@@ -64,7 +66,9 @@ class ReportConfig:
     threads: int | None = None
     """torch intra-op threads while scoring (None: torch default)."""
     progress: bool = False
-    """Show evaluation progress bars."""
+    """Show evaluation progress bars (stderr; off by default, ``--no-progress`` keeps them off)."""
+    quiet: bool = False
+    """Print only the report, warnings and errors: no progress bars."""
     ci: Literal["bootstrap", "t"] = "bootstrap"
     """Interval shown in the Markdown tables: ``bootstrap`` = 95 % percentile interval of a
     stratified bootstrap (seeds resampled, then each seed's test episodes resampled within room
@@ -155,14 +159,20 @@ def _host() -> str:
 
 def load_run(run: Path, cfg: ReportConfig) -> RunResult | None:
     """Read (scoring first if needed) one run; None when it has no checkpoint."""
-    from cogrnav.evaluate.select import SelectConfig, select
+    from cogrnav.evaluate.select import SelectConfig, select, stale_summary
     from cogrnav.train.aids import aids_of_run
     from cogrnav.train.config import TrainConfig
 
     info = json.loads((run / "run.json").read_text())
     tcfg = TrainConfig.load(run / "config.json")
     summary_path = run / "eval" / "summary.json"
-    if not summary_path.is_file():
+    stale: list[str] = []
+    if summary_path.is_file() and cfg.score_missing and (run / "checkpoints").is_dir():
+        # Reuse a selection only while the checkpoints and the evaluation cap are unchanged.
+        stale = stale_summary(run, tcfg.eval_episodes, tcfg.eval_max_steps)
+        if stale:
+            log.warning(f"re-selecting {run}: eval/summary.json is stale ({'; '.join(stale)})")
+    if not summary_path.is_file() or stale:
         if not cfg.score_missing or not (run / "checkpoints").is_dir():
             return None
         select(
@@ -592,13 +602,13 @@ def write_report(cfg: ReportConfig) -> dict[str, Any]:
             finished.append(p)
         else:
             left_out.append((p, why))
-            print(f"cogrnav report: left out {p}: {why}", file=sys.stderr)
+            log.warning(f"cogrnav report: left out {p}: {why}")
     results = []
     for p in finished:
         r = load_run(p, cfg)
         if r is None:
             left_out.append((p, "no checkpoint / no evaluation"))
-            print(f"cogrnav report: left out {p}: no checkpoint / no evaluation", file=sys.stderr)
+            log.warning(f"cogrnav report: left out {p}: no checkpoint / no evaluation")
         else:
             results.append(r)
     if not results:
@@ -678,6 +688,9 @@ def write_report(cfg: ReportConfig) -> dict[str, Any]:
 
 def main(argv: list[str] | None = None) -> int:
     cfg = tyro.cli(ReportConfig, args=argv, prog="cogrnav report", description=__doc__)
+    from cogrnav.cli import apply_quiet
+
+    apply_quiet(cfg)
     if cfg.threads:
         import torch
 

@@ -8,14 +8,20 @@ the later checkpoint) is then evaluated on the test split. Writes::
     RUN/eval/test_<ckpt>.jsonl    per-episode records of the selected checkpoint on test
     RUN/eval/summary.json         per-checkpoint val summaries, the choice, its test summary
 
-A checkpoint already scored (its jsonl exists) is not evaluated again unless ``--force``, so
-calling this after more training only scores the new checkpoints.
+A checkpoint already scored is not evaluated again unless ``--force``, so calling this after more
+training only scores the new checkpoints. "Already scored" means that its jsonl exists *and* its
+``{split}_<ckpt>.inputs.json`` says it was produced by exactly this checkpoint file (sha256),
+dataset, split, episode list and evaluation cap; otherwise it is re-scored, with a line saying
+what changed.
+``summary.json`` records the same (``inputs``), so ``cogrnav report`` re-selects a run whose
+checkpoints or cap changed since (:func:`stale_summary`).
 
     cogrnav eval select --run runs/cogr        (or python -m cogrnav.evaluate.select --run ...)
 """
 
 from __future__ import annotations
 
+import json
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -54,7 +60,9 @@ class SelectConfig:
     force: bool = False
     """Re-evaluate checkpoints that already have a jsonl."""
     progress: bool = True
-    """Show progress bars."""
+    """Show progress bars (stderr); ``--no-progress`` hides them."""
+    quiet: bool = False
+    """Print only the results, warnings and errors: no progress bars."""
     threads: int | None = None
     """torch intra-op threads (None: torch default; 1 is fastest for small models on busy CPUs)."""
 
@@ -116,18 +124,65 @@ def headline(summary: dict[str, Any]) -> dict[str, float]:
     }
 
 
+def _note(msg: str) -> None:
+    import logging
+
+    logging.getLogger(__name__).warning(f"cogrnav select: {msg}")
+
+
+def _cap(max_steps: int | None) -> dict[str, Any]:
+    """The evaluation cap as recorded: the override, or the runner's per-room defaults."""
+    if max_steps is not None:
+        return {"max_steps": int(max_steps)}
+    from cogrnav.envs.core import EVAL_MAX_STEPS
+
+    return {"max_steps": None, "default_caps": dict(EVAL_MAX_STEPS)}
+
+
+def inputs_path(records: Path) -> Path:
+    """The fingerprint beside a records file: ``val_X.jsonl`` -> ``val_X.inputs.json``."""
+    return records.with_name(records.stem + ".inputs.json")
+
+
+def scoring_inputs(
+    ckpt: Path, data: Path, split: str, eps: list[Episode], max_steps: int | None,
+    sha: str | None = None,
+) -> dict[str, Any]:  # fmt: skip
+    """What produces the records of one scoring (compared before a records file is reused)."""
+    from cogrnav.fingerprint import dataset_id, file_sha256, json_sha256
+
+    return {
+        "checkpoint": ckpt.name,
+        "checkpoint_sha256": sha or file_sha256(ckpt),
+        "data": dataset_id(data),
+        "split": split,
+        **_cap(max_steps),
+        "episodes": len(eps),
+        "episodes_sha256": json_sha256([e.to_json() for e in eps]),
+    }
+
+
 def _score(
-    ckpt: Path, data: Path, split: str, eps: list[Episode], cfg: SelectConfig, out: Path
-) -> list[dict[str, Any]]:
+    ckpt: Path, data: Path, split: str, eps: list[Episode], cfg: SelectConfig, out: Path,
+    sha: str | None = None,
+) -> list[dict[str, Any]]:  # fmt: skip
     from cogrnav.evaluate.runner import evaluate
+    from cogrnav.fingerprint import differences, read_inputs
     from cogrnav.train.builder import resolve_device
     from cogrnav.train.policy import load_policy
 
+    want = scoring_inputs(ckpt, data, split, eps, cfg.max_steps, sha)
+    side = inputs_path(out)
     if out.is_file() and not cfg.force:
-        old = read_records(out)
-        # Reuse only a scoring of exactly these episodes (a different --episodes re-scores).
-        if sorted(int(r["id"]) for r in old) == sorted(e.id for e in eps):
-            return old
+        have = read_inputs(side)
+        # Reuse only a scoring by this very checkpoint, dataset, episode list and cap.
+        if have == want:
+            return read_records(out)
+        why = (
+            "no record of what produced it" if have is None else "; ".join(differences(have, want))
+        )
+        _note(f"re-scoring {out.parent.parent.name}/{out.parent.name}/{out.name} ({why})")
+    side.unlink(missing_ok=True)  # a killed re-scoring must not leave the old fingerprint
     policy = load_policy(ckpt, resolve_device(cfg.device))
     recs = evaluate(
         data,
@@ -141,7 +196,44 @@ def _score(
     for r in recs:
         r["checkpoint"] = ckpt.name
     write_records(out, recs)
+    write_json_atomic(side, want, indent=1)
     return recs
+
+
+def summary_inputs(
+    data: Path, episodes: int | None, max_steps: int | None, shas: dict[str, str | None]
+) -> dict[str, Any]:
+    """The ``inputs`` record of ``summary.json``: every checkpoint's sha256, the dataset, the
+    requested number of episodes and the evaluation cap."""
+    from cogrnav.fingerprint import dataset_id
+
+    return {
+        "checkpoints": dict(sorted(shas.items())),
+        "data": dataset_id(data),
+        "episodes_requested": episodes,
+        **_cap(max_steps),
+    }
+
+
+def stale_summary(run: Path, episodes: int | None, max_steps: int | None) -> list[str]:
+    """Why ``run/eval/summary.json`` no longer describes the run's checkpoints as
+    :func:`select` with ``episodes`` / ``max_steps`` would score them (empty: still current).
+
+    A summary written before fingerprints existed is stale. The selection split is not compared
+    (a PR teacher's summary was selected on whatever ``teacher_select`` said)."""
+    from cogrnav.fingerprint import differences, file_sha256
+    from cogrnav.train.checkpoint import list_checkpoints
+
+    try:
+        summary = json.loads((Path(run) / "eval" / "summary.json").read_text())
+    except (OSError, ValueError):
+        return ["no readable eval/summary.json"]
+    have = summary.get("inputs")
+    if not isinstance(have, dict):
+        return ["summary.json has no record of what produced it (written before fingerprints)"]
+    shas = {ck.name: file_sha256(ck) for ck in list_checkpoints(Path(run))}
+    want = summary_inputs(Path(summary.get("data", "")), episodes, max_steps, shas)
+    return differences(have, want)
 
 
 def _key(h: dict[str, float], frames: int) -> tuple[float, float, int]:
@@ -174,9 +266,14 @@ def select(cfg: SelectConfig) -> dict[str, Any]:
     ev = run / "eval"
     sel_split = cfg.val_split if cfg.select_split == "val" else cfg.test_split
     sel_eps = fixed_episodes(data, sel_split, cfg.episodes)
+    from cogrnav.fingerprint import file_sha256
+
+    shas = {ck.name: file_sha256(ck) for ck in ckpts}
     scored: list[dict[str, Any]] = []
     for ck in ckpts:
-        recs = _score(ck, data, sel_split, sel_eps, cfg, ev / f"{sel_split}_{ck.stem}.jsonl")
+        recs = _score(
+            ck, data, sel_split, sel_eps, cfg, ev / f"{sel_split}_{ck.stem}.jsonl", shas[ck.name]
+        )
         summ = summarize(recs)
         scored.append(
             {
@@ -198,11 +295,14 @@ def select(cfg: SelectConfig) -> dict[str, Any]:
         "best_checkpoint_path": str(best_path.resolve()),
         "best_frames": best["frames"],
         "best_" + sel_split: best["headline"],
+        "inputs": summary_inputs(data, cfg.episodes, cfg.max_steps, shas),
     }
     # Only the selected checkpoint is scored on test (reused when test also selected it).
     test_eps = fixed_episodes(data, cfg.test_split, cfg.episodes)
     test_file = ev / f"{cfg.test_split}_{best_path.stem}.jsonl"
-    recs = _score(best_path, data, cfg.test_split, test_eps, cfg, test_file)
+    recs = _score(
+        best_path, data, cfg.test_split, test_eps, cfg, test_file, shas.get(best_path.name)
+    )
     result["test_split"] = cfg.test_split
     result["test_file"] = f"eval/{test_file.name}"
     result["test"] = summarize(recs)
@@ -212,7 +312,10 @@ def select(cfg: SelectConfig) -> dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    cfg = tyro.cli(SelectConfig, args=argv, prog="cogrnav-select", description=__doc__)
+    cfg = tyro.cli(SelectConfig, args=argv, prog="cogrnav select", description=__doc__)
+    from cogrnav.cli import apply_quiet
+
+    apply_quiet(cfg)
     from cogrnav.errors import EXIT_DATA, EXIT_USAGE, DataError, UsageError, message_of
     from cogrnav.offline.errors import DatasetError
 

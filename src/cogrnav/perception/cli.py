@@ -13,6 +13,7 @@ size), then ``cogrnav detector export --data ROOT --device cuda``.
 from __future__ import annotations
 
 import json
+import logging
 import math
 import sys
 import time
@@ -22,8 +23,11 @@ from typing import Any, Literal
 
 import tyro
 
+from cogrnav.errors import UsageError, check_range
 from cogrnav.offline.io import write_json_atomic
 from cogrnav.perception.config import PerceptionConfig
+
+log = logging.getLogger(__name__)
 
 
 def _read_meta(root: Path) -> dict[str, Any]:
@@ -66,6 +70,20 @@ class Train:
     """Start the backbone from ROOT/weights/resnet18.pt (the dataset's ResNet-18)."""
     force: bool = False
     """Retrain even if ROOT/weights/detr holds a detector trained with the same settings."""
+    progress: bool = True
+    """Print the training loss every few steps (stderr); ``--no-progress`` hides those lines."""
+    quiet: bool = False
+    """Print only the results, warnings and errors: no status or loss lines."""
+
+    def validate(self) -> None:
+        """Range-check the numeric flags (:class:`~cogrnav.errors.UsageError` naming the flag)."""
+        for flag, v in (("--steps", self.steps), ("--batch-size", self.batch_size),
+                        ("--image-size", self.image_size), ("--num-queries", self.num_queries),
+                        ("--layers", self.layers)):  # fmt: skip
+            check_range(flag, v)
+        if self.lr is not None and not self.lr > 0:
+            raise UsageError(f"--lr must be > 0, got {self.lr!r}")
+        check_range("--threads", self.threads, low=0)
 
 
 @dataclass
@@ -86,6 +104,15 @@ class Eval:
     """Views per forward pass."""
     out: Path | None = None
     """Also write the result as JSON here."""
+    progress: bool = True
+    """Accepted like every long verb's ``--no-progress`` (this subcommand shows no bar)."""
+    quiet: bool = False
+    """Print only the results, warnings and errors."""
+
+    def validate(self) -> None:
+        """Range-check the numeric flags (:class:`~cogrnav.errors.UsageError` naming the flag)."""
+        check_range("--batch-size", self.batch_size, none_ok=False)
+        check_range("--threads", self.threads, low=0)
 
 
 @dataclass
@@ -107,7 +134,17 @@ class Export:
     batch_size: int = 32
     """Views per forward pass."""
     progress: bool = True
-    """Per-scene progress bars."""
+    """Per-scene progress bars (stderr); ``--no-progress`` hides them."""
+    quiet: bool = False
+    """Print only warnings and errors: no per-scene lines, no progress bars."""
+
+    def validate(self) -> None:
+        """Range-check the numeric flags (:class:`~cogrnav.errors.UsageError` naming the flag)."""
+        check_range("--batch-size", self.batch_size, none_ok=False)
+        check_range("--threads", self.threads, low=0)
+        t = self.score_threshold
+        if t is not None and not 0.0 <= t <= 1.0:
+            raise UsageError(f"--score-threshold must be in [0, 1], got {t!r}")
 
 
 def _config(args: Train) -> PerceptionConfig:
@@ -133,6 +170,8 @@ def _config(args: Train) -> PerceptionConfig:
     if args.device is not None:
         cfg.device = args.device
     d.init_backbone = args.init_backbone
+    if not args.progress:
+        d.log_every = 0  # the periodic loss lines are this subcommand's progress display
     cfg.torch_threads = args.threads
     cfg.seed = args.seed
     cfg.detector = "detr"
@@ -163,10 +202,7 @@ def run_train(args: Train) -> dict[str, Any]:
         resnet, _ = load_resnet(root, resolve_device("cpu"))
         sd = resnet.state_dict()
 
-    def log(msg: str) -> None:
-        print(msg, file=sys.stderr, flush=True)
-
-    prov = train_or_reuse(root, meta, None, cfg, sd, log=log, force=args.force)
+    prov = train_or_reuse(root, meta, None, cfg, sd, log=log.info, force=args.force)
     print(
         f"trained in {prov['seconds']} s on {prov['device']} ({prov['torch_threads']} threads); "
         f"loss {prov['loss_first']:.3f} -> {prov['loss_last']:.3f}"
@@ -236,7 +272,9 @@ def run_export(args: Export) -> list[dict[str, Any]]:
             root / s / ".stages" / "detr.done",
             {"stage": "detr", "time": time.time(), "source": "cogrnav detector export", **info},
         )
-        print(f"{s}: {info['views']} views, {info['detections']} detections, {info['seconds']} s")
+        log.info(
+            f"{s}: {info['views']} views, {info['detections']} detections, {info['seconds']} s"
+        )
         infos.append(info)
     meta.setdefault("stages", {})["detr"] = {
         "detector": "detr",
@@ -257,8 +295,11 @@ def main(argv: list[str] | None = None) -> int:
         args=sys.argv[1:] if argv is None else argv,
         description=__doc__,
     )
+    from cogrnav.cli import apply_quiet
     from cogrnav.perception.data import apply_threads
 
+    args.validate()
+    apply_quiet(args)
     apply_threads(args.threads)
     if isinstance(args, Train):
         run_train(args)

@@ -17,7 +17,7 @@ Outputs per scene (docs/perception.md):
 
 from __future__ import annotations
 
-import sys
+import logging
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -70,8 +70,11 @@ __all__ = [
 ]
 
 
+log = logging.getLogger(__name__)
+
+
 def _log(msg: str) -> None:
-    print(msg, file=sys.stderr, flush=True)
+    log.info(msg)
 
 
 def _progress(total: int, desc: str, enabled: bool) -> Any:

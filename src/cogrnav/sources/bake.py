@@ -10,6 +10,7 @@ done: re-running the same command continues where it stopped.
 from __future__ import annotations
 
 import json
+import logging
 import multiprocessing as mp
 import os
 import sys
@@ -37,6 +38,7 @@ from cogrnav.sources.stage import Stage
 from cogrnav.sources.synthetic import WorldConfig, WorldStage
 
 FORMAT = "cogrnav-offline/1"
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -83,7 +85,9 @@ class BakeConfig:
     episodes: bool = True
     """Write the fixed evaluation episode lists (episodes/{split}.jsonl) at the end."""
     progress: bool = True
-    """Show progress bars."""
+    """Show progress bars (stderr); ``--no-progress`` hides them."""
+    quiet: bool = False
+    """Print only warnings and errors: no status lines, no progress bars."""
     force: bool = False
     """Bake into an existing non-empty --out folder that holds no dataset.json (refused
     otherwise, so that a typo cannot scatter scene folders among the user's files)."""
@@ -311,12 +315,77 @@ def _done_marker(scene_dir: Path, stage: str) -> Path:
     return scene_dir / ".stages" / f"{stage}.done"
 
 
-def _run_one(args: tuple[Stage, str, dict[str, Any]]) -> tuple[str, dict[str, Any]]:
-    stage, scene_dir, meta = args
+def _run_one(
+    args: tuple[Stage, str, dict[str, Any], dict[str, Any] | None],
+) -> tuple[str, dict[str, Any]]:
+    stage, scene_dir, meta, fingerprint = args
     info = stage.run_scene(Path(scene_dir), meta) or {}
     marker = _done_marker(Path(scene_dir), stage.name)
-    write_json_atomic(marker, {"stage": stage.name, "time": time.time(), **info})
+    rec: dict[str, Any] = {"stage": stage.name, "time": time.time(), **info}
+    if fingerprint is not None:
+        rec["fingerprint"] = fingerprint
+    write_json_atomic(marker, rec)
     return scene_dir, info
+
+
+def stage_fingerprint(cfg: BakeConfig, stage: str, size: int) -> dict[str, Any]:
+    """What determines a stage's output files besides the dataset's own settings: recorded in
+    every done marker and in ``dataset.json`` ``stages.{stage}.fingerprint``; a resumed bake
+    that asks for something else is refused (:func:`check_stage_fingerprint`)."""
+    from cogrnav.fingerprint import file_sha256
+
+    if stage == "world":
+        return {
+            "source": cfg.source, "seed": cfg.seed, "shift": cfg.shift, "image_size": size,
+            "image_format": cfg.image_format,
+        }  # fmt: skip
+    if stage == "resnet18":
+        w = cfg.resnet_weights
+        return {
+            "weights": "user file" if w is not None else "self-pretrained",
+            "weights_sha256": file_sha256(w) if w is not None else None,
+            "perception_preset": None if w is not None else PRESETS[cfg.preset].perception_preset,
+        }
+    if stage == "detr":
+        det = cfg.detector or PRESETS[cfg.preset].detector
+        return {
+            "detector": det,
+            "perception_preset": PRESETS[cfg.preset].perception_preset if det == "detr" else None,
+        }
+    return {}
+
+
+def check_stage_fingerprint(
+    stage: str, root: Path, meta: dict[str, Any], scenes: list[str], fingerprint: dict[str, Any]
+) -> None:
+    """Refuse (SystemExit naming what changed) to continue a stage whose finished scenes, or
+    whose prepared state in ``dataset.json``, were made with another ``fingerprint``. Markers
+    written before fingerprints existed cannot be checked and are accepted."""
+    from cogrnav.fingerprint import differences
+
+    recorded = (meta.get("stages", {}).get(stage) or {}).get("fingerprint")
+    if isinstance(recorded, dict) and recorded != fingerprint:
+        where, diff = "dataset.json", differences(recorded, fingerprint)
+    else:
+        where, diff = "", []
+        for s in scenes:
+            m = _done_marker(root / s, stage)
+            if not m.is_file():
+                continue
+            try:
+                have = json.loads(m.read_text()).get("fingerprint")
+            except (OSError, ValueError, AttributeError):
+                have = None
+            if isinstance(have, dict) and have != fingerprint:
+                where, diff = f"{s}/.stages/{stage}.done", differences(have, fingerprint)
+                break
+    if diff:
+        raise SystemExit(
+            f"{root}: the {stage!r} stage was baked with other inputs ({where}: "
+            f"{'; '.join(diff)}). Bake into a new --out folder, repeat the flags that made "
+            f"it, or delete the scenes' .stages/{stage}.done markers (and "
+            f"dataset.json stages.{stage}) to redo the stage."
+        )
 
 
 def _pool_init() -> None:
@@ -331,19 +400,32 @@ def _pool_init() -> None:
 
 
 def run_stage(
-    stage: Stage, root: Path, meta: dict[str, Any], scenes: list[str], workers: int, progress: bool
+    stage: Stage,
+    root: Path,
+    meta: dict[str, Any],
+    scenes: list[str],
+    workers: int,
+    progress: bool,
+    fingerprint: dict[str, Any] | None = None,
 ) -> None:
-    """Run one stage over the scenes that have not finished it yet (a tqdm bar on stderr)."""
+    """Run one stage over the scenes that have not finished it yet (a tqdm bar on stderr).
+
+    With ``fingerprint`` (:func:`stage_fingerprint`) finished scenes are reused only when they
+    were made with the same one (else SystemExit, :func:`check_stage_fingerprint`)."""
     from tqdm import tqdm
 
+    if fingerprint is not None:
+        check_stage_fingerprint(stage.name, root, meta, scenes, fingerprint)
     todo = [s for s in scenes if not _done_marker(root / s, stage.name).exists()]
     if not todo:
         return
     if stage.name not in meta.get("stages", {}) or not meta["stages"][stage.name]:
         meta.setdefault("stages", {})[stage.name] = stage.prepare(root, meta, scenes) or {}
+        if fingerprint is not None:
+            meta["stages"][stage.name]["fingerprint"] = fingerprint
         write_json_atomic(root / "dataset.json", meta, indent=1)
     parallel = getattr(stage, "parallel", True) and workers > 1 and len(todo) > 1
-    jobs = [(stage, str(root / s), meta) for s in todo]
+    jobs = [(stage, str(root / s), meta, fingerprint) for s in todo]
     with tqdm(
         total=len(todo), desc=f"{stage.name:<9}", unit="scene", file=sys.stderr,
         disable=not progress, dynamic_ncols=True,
@@ -418,17 +500,18 @@ def bake(cfg: BakeConfig) -> list[Path]:
         meta = _load_or_init_meta(root, _meta_for(cfg, fam, splits, size, world))
         swept = sweep_tmp(root)  # half-written files of a killed bake
         if swept:
-            print(f"removed {len(swept)} temporary files left by an interrupted bake in {root}")
+            log.info(f"removed {len(swept)} temporary files left by an interrupted bake in {root}")
         scenes = [n for v in splits.values() for n in v]
         workers = cfg.workers or os.cpu_count() or 1
         t0 = time.perf_counter()
         for stage in make_stages(cfg, size, world):
-            run_stage(stage, root, meta, scenes, workers, cfg.progress)
+            fp = stage_fingerprint(cfg, stage.name, size)
+            run_stage(stage, root, meta, scenes, workers, cfg.progress, fp)
         if cfg.episodes:
             from cogrnav.envs.episodes import write_episode_lists
 
             write_episode_lists(root, seed=cfg.seed)
-        print(f"baked {len(scenes)} scenes into {root} in {time.perf_counter() - t0:.1f} s")
+        log.info(f"baked {len(scenes)} scenes into {root} in {time.perf_counter() - t0:.1f} s")
         roots.append(root)
     return roots
 
@@ -440,7 +523,9 @@ def main(argv: list[str] | None = None) -> int:
         prog="cogrnav bake",
         description=__doc__,
     )
-    bake(cfg)
+    from cogrnav.cli import apply_quiet
+
+    bake(apply_quiet(cfg))
     return 0
 
 

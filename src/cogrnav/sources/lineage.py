@@ -27,8 +27,8 @@ names) and the fixed evaluation episode lists.
 from __future__ import annotations
 
 import json
+import logging
 import shutil
-import sys
 import time
 from datetime import UTC, datetime
 from pathlib import Path
@@ -46,8 +46,11 @@ GENERATOR = "lineage"
 WORLD_FILES = (R.GRAPH, R.GRID, R.VISIBLE, R.OPTIMAL)
 
 
+log = logging.getLogger(__name__)
+
+
 def _log(msg: str) -> None:
-    print(msg, file=sys.stderr, flush=True)
+    log.info(msg)
 
 
 def _marker(scene_dir: Path, stage: str) -> Path:
@@ -261,7 +264,7 @@ def bake_lineage(
 
         write_episode_lists(out, seed=seed)
     _report_missing(out, names)
-    print(f"derived {len(names)} scenes of {src} into {out} in {time.perf_counter() - t0:.1f} s")
+    log.info(f"derived {len(names)} scenes of {src} into {out} in {time.perf_counter() - t0:.1f} s")
     return out
 
 
@@ -282,7 +285,7 @@ def _resnet_from_images(
     if not todo:
         return
     if weights is None:
-        _log(
+        log.warning(
             f"resnet18: {len(todo)} scenes have images.hdf5 but no {R.RESNET}; pass --resnet-weights "
             "FILE (a torchvision ResNet-18 ImageNet state dict, what the lineage used) to compute "
             "them (self-pretraining needs gt boxes, which the releases do not ship)"
@@ -312,7 +315,7 @@ def _report_missing(out: Path, names: list[str]) -> None:
             f"scene folders of --from and re-run, or run a trained detector on the images: "
             f"`cogrnav detector export --data {out} --weights DETR_DIR`"
         )
-        _log(
+        log.warning(
             f"{len(lack)} of {len(names)} scenes have no {fname} ({', '.join(lack[:3])}"
             f"{' ...' if len(lack) > 3 else ''}): `cogrnav eval --agent oracle|random` works, "
             f"training needs it: {how}"

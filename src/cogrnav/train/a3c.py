@@ -5,7 +5,7 @@ estimates also live in shared memory. Each worker process has its own single env
 (``ObjectNavEnv``) and a local model copy; per episode it
 
 1. copies the shared weights into its local model,
-2. rolls out one whole episode (up to the 30-step training cap) with sampled actions,
+2. rolls out one whole episode (up to the training cap) with sampled actions,
 3. computes the Eq. (10) loss on the episode (returns bootstrap 0: the episode ended),
 4. backpropagates locally, points the shared parameters' ``.grad`` at its local gradients and
    steps the shared Adam - without locks (Hogwild), as the lineage does.
@@ -151,7 +151,7 @@ def worker_main(
             rewards: list[float] = []
             teacher_t: list[Tensor] = []
             info: dict[str, Any] = {}
-            for _ in range(cfg.max_episode_steps):
+            for _ in range(cfg.max_episode_steps or 30):  # resolved in __init__
                 obs = obs_to_torch(envs_mod.batch1(raw), device)  # (1, ...)
                 logits, value, hidden = local(obs, hidden)
                 with torch.no_grad():
@@ -228,6 +228,8 @@ class A3CTrainer:
         torch.manual_seed(cfg.seed)
         self.dataset = envs_mod.open_dataset(cfg.data)
         family = self.dataset.family
+        # The workers' episode loop needs the resolved training cap (None = the family's).
+        self.cfg = cfg = cfg.resolved_for(family.name)
         mcfg = model_config_for(cfg)
         prior, self.prior_provenance = load_family_prior(cfg.prior, family, mcfg.uses_commonsense)
         self.agent, self.model_build = build_for_family(mcfg, family, prior)

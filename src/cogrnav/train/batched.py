@@ -71,8 +71,9 @@ def _detach(h: Hidden) -> Hidden:
 
 def _adam(params: Any, lr: float) -> torch.optim.Optimizer:
     """Adam with the fused kernel where torch has one for the device (CPU and CUDA in torch
-    >= 2.4): one pass over all parameters instead of a few per tensor group. Measured on the
-    dev VM for the 3.9M-parameter paper-size model: 4.7 ms a step against 13.7 ms (foreach)."""
+    >= 2.4): one pass over all parameters instead of a few per tensor group. On the dev VM
+    (``benchmarks/bench_kernels.py``), 3.9M-parameter paper-size model: 3.2 ms a step against
+    11.4 ms (foreach)."""
     params = list(params)
     try:
         return torch.optim.Adam(params, lr=lr, fused=True)
@@ -259,6 +260,15 @@ class BatchedTrainer:
             if side.is_file():
                 sc = load_checkpoint(side)
                 tr, rng = sc["trainer"], sc["rng"]
+            elif int(tr.get("world_size", 1)) == self.info.world_size:
+                # Never continue with rank 0's env/RNG state: the ranks would replay its episodes.
+                from cogrnav.errors import DataError
+
+                raise DataError(
+                    f"{side}: missing, so rank {self.info.rank} cannot resume from {path} (its "
+                    f"envs and RNGs would copy rank 0's); restore the run's checkpoints/rank*/ "
+                    f"folders, or start a new run with another --out"
+                )
         if int(tr.get("world_size", 1)) != self.info.world_size:
             raise ValueError(
                 f"{path}: written by {tr.get('world_size')} process(es), resumed with "

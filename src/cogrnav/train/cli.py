@@ -12,6 +12,7 @@ Examples::
 
 from __future__ import annotations
 
+import logging
 import sys
 
 import tyro
@@ -21,6 +22,8 @@ from cogrnav.errors import EXIT_DATA, EXIT_DIVERGED, EXIT_USAGE, DataError, Usag
 from cogrnav.offline.errors import DatasetError
 from cogrnav.train.common import TrainingDiverged
 from cogrnav.train.config import PRESETS, TrainConfig, preset
+
+log = logging.getLogger(__name__)
 
 
 def _preset_name(argv: list[str]) -> str | None:
@@ -64,7 +67,7 @@ def parse(argv: list[str]) -> TrainConfig:
 
 
 # Flags that only make sense in one mode (a conflicting flag is an error, not silently ignored).
-PR_ONLY = ("teacher_variant", "teacher_select")
+PR_ONLY = ("teacher_variant", "teacher_select", "pr_stage1_fraction", "pr_budget")
 NOT_IN_PR = ("teacher",)
 
 
@@ -92,11 +95,14 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         cfg = parse(argv)
+        from cogrnav.cli import apply_quiet
+
+        apply_quiet(cfg)
         explicit = _explicit_fields(argv)
         check_mode_flags(pr_mode, explicit)
         if pr_mode:
             res = train_pr(cfg, explicit)
-            print(f"PR done: teacher {res['teacher']}; student {res['stage2']['checkpoint']}")
+            log.info(f"PR done: teacher {res['teacher']}; student {res['stage2']['checkpoint']}")
         else:
             train(cfg, explicit)
     except TrainingDiverged as e:

@@ -24,7 +24,7 @@ _RANGES: tuple[tuple[str, float, bool], ...] = (
     ("num_envs", 1, False),
     ("workers", 1, False),
     ("rollout", 1, False),
-    ("max_episode_steps", 1, False),
+    ("max_episode_steps", 1, True),
     ("total_frames", 1, False),
     ("total_episodes", 1, True),
     ("checkpoint_every", 1, False),
@@ -43,6 +43,12 @@ _RANGES: tuple[tuple[str, float, bool], ...] = (
     ("value_coef", 0, False),
     ("distill_coef", 0, False),
 )
+
+
+# Training episode cap per scene family (``TrainConfig.max_episode_steps`` None). 30 is the iTHOR
+# lineage's (SAVN / ORG / VTNet / HOZ / DOA); RoboThor-like apartments need longer episodes:
+# measured with tools/measure_train_cap.py, see docs/paper-mapping.md item 24.
+TRAIN_MAX_STEPS: dict[str, int] = {"ithor": 30, "robothor": 100}
 
 
 def _model_variants() -> tuple[str, ...]:
@@ -90,7 +96,21 @@ class TrainConfig:
     teacher_select: TeacherSelect = "val"
     """``pr`` mode only: which stage-1 checkpoint becomes the teacher. ``val`` = best validation SR
     (our default, no test leakage); ``test`` = best test SR, as the paper states in §IV-A;
-    ``last`` = the final checkpoint (no evaluation, fastest)."""
+    ``last`` = the final checkpoint (no evaluation, fastest). The ``paper`` preset uses ``test``;
+    the tables print the choice."""
+
+    pr_budget: Literal["total", "per_stage"] = "total"
+    """``pr`` mode only: ``total`` = the budget is PR's total, divided by ``pr_stage1_fraction``
+    (the paper's reading); ``per_stage`` = each stage trains for the whole budget, like every
+    other row. The quick preset uses ``per_stage``: measured with ``cogrnav run --preset quick``
+    (2026-12-15, seed 0), the GAL+TVD teacher scored 0 % greedy test SR after 45k frames (half of
+    90k) against 30.5 % after the full 90k, so a split budget leaves PR no teacher at that scale."""
+
+    pr_stage1_fraction: float = 0.5
+    """``pr`` mode only: the share of the budget (``total_episodes``, and ``total_frames``) that
+    stage 1 (the teacher) gets; stage 2 (the student) gets the rest. The budget is PR's total,
+    as in §IV-A ("a total of 6 million episodes"), not one per stage (docs/paper-mapping.md
+    item 22)."""
 
     trainer: Trainer = "batched"
     """``batched``: one process steps ``num_envs`` envs, one batched forward/backward per update
@@ -106,8 +126,10 @@ class TrainConfig:
     """Batched trainer: n-step rollout length; rollouts cut mid-episode bootstrap with the critic.
     (A3C always rolls out whole episodes up to ``max_episode_steps``.)"""
 
-    max_episode_steps: int = 30
-    """Training episode cap (lineage default 30); reaching it ends the episode as a failure."""
+    max_episode_steps: int | None = None
+    """Training episode cap; reaching it ends the episode as a failure. None: the scene family's
+    (``TRAIN_MAX_STEPS``: 30 for AI2-Thor rooms as in the lineage, 100 for RoboThor-like
+    apartments), resolved when the run starts and stored in config.json."""
 
     total_frames: int = 100_000
     """Stop after this many environment steps (summed over envs / workers / ranks)."""
@@ -176,9 +198,9 @@ class TrainConfig:
 
     compile: bool = False
     """Batched trainer: ``torch.compile`` the learner (not under torchrun). Measured on the 2-core
-    dev VM (quick-size COGR+TVD, 64 envs, bf16): model throughput +20 % (2,459 -> 2,958
-    frames/s) after ~48 s of compilation, so it pays for runs of ~500k frames and more, not for
-    the quick preset's 90k (docs/benchmarks.md)."""
+    dev VM (``benchmarks/bench_kernels.py --compile``, quick-size COGR+TVD, 64 envs, bf16): the
+    training step +15-20 % (2,433 -> 3,005 frames/s) after ~41 s of compilation on a cold inductor
+    cache (3.6 s warm), so it pays for long runs, not for the quick preset's 90k frames."""
 
     amp: Literal["auto", "off", "bf16"] = "auto"
     """Batched trainer: run the model under bf16 autocast. ``auto`` = bf16 where the hardware has
@@ -201,7 +223,12 @@ class TrainConfig:
     """Evaluation episode cap (None: the evaluation runner's default per family/room)."""
 
     progress: bool = True
-    """Show the progress bar on stderr (tqdm: frames, frames/s, episodes, SR, SPL, ETA)."""
+    """Show the progress bar on stderr (tqdm: frames, frames/s, episodes, SR, SPL, ETA);
+    ``--no-progress`` hides it."""
+
+    quiet: bool = False
+    """Print only warnings and errors: no status lines and no progress bar (RUN/console.log still
+    gets every line)."""
 
     resume: bool = False
     """Continue the run in ``out`` from its latest checkpoint (exact for the batched trainer).
@@ -253,6 +280,19 @@ class TrainConfig:
             raise UsageError("TrainConfig.gamma must be in (0, 1] and gae_lambda in [0, 1]")
         if self.lr <= 0:
             raise UsageError(f"TrainConfig.lr must be > 0, got {self.lr}")
+        if not 0.0 < self.pr_stage1_fraction < 1.0:
+            raise UsageError(
+                f"TrainConfig.pr_stage1_fraction must be in (0, 1), got "
+                f"{self.pr_stage1_fraction}; pass --pr-stage1-fraction F with 0 < F < 1"
+            )
+
+    def resolved_for(self, family: str) -> TrainConfig:
+        """This config with the family's training cap filled in when ``max_episode_steps`` is
+        None (``TRAIN_MAX_STEPS``; an unknown family gets the lineage's 30)."""
+        if self.max_episode_steps is not None:
+            return self
+        cap = TRAIN_MAX_STEPS.get(family, TRAIN_MAX_STEPS["ithor"])
+        return dataclasses.replace(self, max_episode_steps=cap)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able dict (paths as strings)."""
@@ -312,6 +352,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     ),
     # Minutes on 2 CPU cores: the new user's first job (`cogrnav run --preset quick`).
     "quick": dict(
+        pr_budget="per_stage",  # see TrainConfig.pr_budget: half of 90k leaves no usable teacher
         # 64 envs, bf16 (amp auto): measured with benchmarks/check_quick_sr.py (GAL+TVD, 2 seeds,
         # 200 val episodes, 2026-12-15): val SR 34.5 % with the earlier 16 envs in float32,
         # 44.0 % with 16 envs in bf16, 37.0 % with 64 envs in bf16 at 2x the frames/s, and
@@ -349,6 +390,10 @@ PRESETS: dict[str, dict[str, Any]] = {
         model=ModelConfig(
             glove_dim=300, learned_qk=False, target_detection=False, state_norm=False
         ),
+        # PR: "a total of 6 million episodes" for both stages (pr_stage1_fraction of it for the
+        # teacher), and the teacher with the highest test SR, as §IV-A says.
+        teacher_select="test",
+        pr_stage1_fraction=0.5,
     ),
 }
 

@@ -25,9 +25,11 @@ def open_dataset(root: Path) -> OfflineDataset:
     return OfflineDataset(root)
 
 
-def env_config(cfg: TrainConfig) -> EnvConfig:
-    """Training task settings: the run's split and the 30-step training cap (DESIGN §3)."""
-    return EnvConfig(split=cfg.split, max_steps=cfg.max_episode_steps)
+def env_config(cfg: TrainConfig, family: str | None = None) -> EnvConfig:
+    """Training task settings: the run's split and training cap (``max_episode_steps``; None =
+    the family's, ``TRAIN_MAX_STEPS``: 30 for AI2-Thor rooms as in the lineage)."""
+    cap = cfg.resolved_for(family or "ithor").max_episode_steps
+    return EnvConfig(split=cfg.split, max_steps=int(cap or 30))
 
 
 def make_vector_env(
@@ -42,7 +44,7 @@ def make_vector_env(
     from cogrnav.envs.vector import BatchedObjectNav
 
     ecfg = dataclasses.replace(
-        env_config(cfg),
+        env_config(cfg, dataset.family.name),
         observations=observations,  # type: ignore[arg-type]
         fast_episodes=bool(getattr(cfg, "fast_episodes", False)),
     )
@@ -60,7 +62,7 @@ def make_single_env(dataset: OfflineDataset, cfg: TrainConfig) -> Any:
     """``ObjectNavEnv`` for an A3C worker (seeded by its first ``reset``)."""
     from cogrnav.envs.objectnav import ObjectNavEnv
 
-    return ObjectNavEnv(dataset, env_config(cfg))
+    return ObjectNavEnv(dataset, env_config(cfg, dataset.family.name))
 
 
 def finished_episodes(infos: Any) -> list[dict[str, Any]]:

@@ -20,6 +20,7 @@ RESUME_OVERRIDES: tuple[str, ...] = (
     "total_frames",
     "total_episodes",
     "progress",
+    "quiet",
     "device",
     "threads",
     "resume",
@@ -74,9 +75,38 @@ def merge_for_resume(
             elif new != old:
                 ignored.append(name)
         elif new != old and name not in ("out", "preset"):
+            if name == "max_episode_steps" and new is None:
+                continue  # unset = the family's cap, which the stored config holds resolved
             ignored.append(name)
     over["resume"] = True
+    for name in ("progress", "quiet"):  # this invocation's console, never the stored run's
+        over[name] = getattr(given, name)
     return dataclasses.replace(stored, **over), ignored
+
+
+def dataset_family(data: Path) -> str:
+    """The scene family of a dataset (``dataset.json`` ``family``; the lineage's real offline
+    data without one is AI2-Thor)."""
+    import json
+
+    try:
+        fam = json.loads((Path(data) / "dataset.json").read_text()).get("family")
+    except (OSError, ValueError, AttributeError):
+        fam = None
+    return str(fam) if fam else "ithor"
+
+
+def train_inputs(cfg: TrainConfig, teacher: Path | str | None = None) -> dict[str, Any]:
+    """What a run was trained from besides its config (run.json ``inputs``): the dataset's
+    identity and the sha256 of the prior file and of the PR teacher checkpoint. ``cogrnav run``
+    reuses a finished run only while these and the config are unchanged."""
+    from cogrnav.fingerprint import dataset_id, file_sha256
+
+    return {
+        "data": dataset_id(cfg.data),
+        "prior_sha256": file_sha256(cfg.prior),
+        "teacher_sha256": file_sha256(teacher),
+    }
 
 
 def _run_info(cfg: TrainConfig, trainer: Any) -> dict[str, Any]:
@@ -100,6 +130,7 @@ def _run_info(cfg: TrainConfig, trainer: Any) -> dict[str, Any]:
         "git": git_hash(),
         "system": system_info(),
         "model_build": getattr(trainer, "model_build", None),
+        "inputs": train_inputs(cfg, getattr(trainer, "teacher_path", None)),
         "aids": run_aids(
             cfg, getattr(trainer, "model_build", None), getattr(trainer, "prior_provenance", None)
         ),
@@ -140,6 +171,8 @@ def train(cfg: TrainConfig, explicit: set[str] | None = None, echo: bool = True)
             )
     cfg.validate()
     cfg = absolute_paths(cfg)
+    if cfg.quiet:  # warnings and errors only: no bar either
+        cfg = dataclasses.replace(cfg, progress=False)
     for name in ("data", "prior", "teacher"):
         v = getattr(cfg, name)
         if v is not None and not Path(v).exists():
@@ -152,6 +185,8 @@ def train(cfg: TrainConfig, explicit: set[str] | None = None, echo: bool = True)
                     else ""
                 )
             )
+    if cfg.max_episode_steps is None:  # the family's training cap, stored resolved
+        cfg = cfg.resolved_for(dataset_family(cfg.data))
     out = Path(cfg.out)
     fresh = latest_checkpoint(out) is None
 
@@ -265,12 +300,44 @@ def choose_teacher(stage1: Path, how: str, cfg: TrainConfig) -> Path:
     return Path(summary["best_checkpoint_path"])
 
 
+def split_budget(total: int | None, fraction: float) -> tuple[int | None, int | None]:
+    """PR's budget ``total`` divided: ``round(total * fraction)`` for stage 1 (at least 1), the
+    rest for stage 2 (at least 1). None (no budget of that kind) stays None for both."""
+    if total is None:
+        return None, None
+    if total < 2:
+        return total, total
+    s1 = min(total - 1, max(1, round(total * fraction)))
+    return s1, total - s1
+
+
+def pr_stage_configs(cfg: TrainConfig) -> tuple[TrainConfig, TrainConfig]:
+    """The configs of PR's stage 1 (``teacher_variant`` into ``out/stage1``) and stage 2
+    (``variant`` into ``out/stage2``, teacher not yet set), with the run's ``total_episodes``
+    and ``total_frames`` divided between them by ``pr_stage1_fraction`` (§IV-A: "a total of 6
+    million episodes" for PR, docs/paper-mapping.md item 22)."""
+    out = Path(cfg.out)
+    f1, f2 = split_budget(cfg.total_frames, cfg.pr_stage1_fraction)
+    assert f1 is not None and f2 is not None  # total_frames is always set
+    e1, e2 = split_budget(cfg.total_episodes, cfg.pr_stage1_fraction)
+    if getattr(cfg, "pr_budget", "total") == "per_stage":  # every stage the whole budget
+        f1 = f2 = cfg.total_frames
+        e1 = e2 = cfg.total_episodes
+    s1 = dataclasses.replace(
+        cfg, variant=cfg.teacher_variant, teacher=None, out=out / "stage1",
+        total_frames=f1, total_episodes=e1,
+    )  # fmt: skip
+    s2 = dataclasses.replace(cfg, out=out / "stage2", total_frames=f2, total_episodes=e2)
+    return s1, s2
+
+
 def train_pr(
     cfg: TrainConfig, explicit: set[str] | None = None, echo: bool = True
 ) -> dict[str, Any]:
     """Policy Regularization (§III-D): stage 1 trains ``teacher_variant`` (gal_tvd) into
     ``out/stage1``; stage 2 trains ``variant`` (cogr_tvd) into ``out/stage2`` with the frozen
-    stage-1 policy as Q in Eq. (9). With ``resume`` a finished stage is skipped."""
+    stage-1 policy as Q in Eq. (9); the budget is divided between them (:func:`pr_stage_configs`).
+    With ``resume`` a finished stage is skipped."""
     from cogrnav.models import ModelConfig
 
     if ModelConfig.preset(cfg.teacher_variant).uses_commonsense:
@@ -299,7 +366,7 @@ def train_pr(
                     over["prior"] = st.prior
         cfg = dataclasses.replace(cfg, **over)
     cfg.validate()
-    s1 = dataclasses.replace(cfg, variant=cfg.teacher_variant, teacher=None, out=out / "stage1")
+    s1, s2_base = pr_stage_configs(cfg)
     r1: dict[str, Any]
     if cfg.resume and read_run_info(s1.out).get("status") == "done":
         r1 = read_run_info(s1.out)["result"]
@@ -310,7 +377,7 @@ def train_pr(
             echo,
         )
     teacher = choose_teacher(s1.out, cfg.teacher_select, cfg)
-    s2 = dataclasses.replace(cfg, teacher=teacher, out=out / "stage2")
+    s2 = dataclasses.replace(s2_base, teacher=teacher)
     r2 = train(
         dataclasses.replace(s2, resume=cfg.resume and (s2.out / "config.json").is_file()),
         explicit,
@@ -321,7 +388,14 @@ def train_pr(
     write_json_atomic(
         out / "pr.json",
         {"kind": "pr", "stage1": "stage1", "stage2": "stage2", "teacher": str(teacher),
-         "teacher_select": cfg.teacher_select, "stage1_result": r1, "stage2_result": r2},
+         "teacher_select": cfg.teacher_select,
+         "budget": {"total_frames": cfg.total_frames, "total_episodes": cfg.total_episodes,
+                    "stage1_fraction": cfg.pr_stage1_fraction,
+                    "stage1": {"total_frames": s1.total_frames,
+                               "total_episodes": s1.total_episodes},
+                    "stage2": {"total_frames": s2.total_frames,
+                               "total_episodes": s2.total_episodes}},
+         "stage1_result": r1, "stage2_result": r2},
         indent=1,
     )  # fmt: skip
     return {"stage1": r1, "stage2": r2, "teacher": str(teacher)}

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import json
+import logging
 import os
 import platform
 import subprocess
@@ -29,6 +30,8 @@ from typing import Any, TextIO
 import torch
 
 from cogrnav.offline.io import write_json_atomic
+
+log = logging.getLogger(__name__)
 
 
 def git_hash(cwd: Path | None = None) -> str | None:
@@ -79,7 +82,8 @@ def now_iso() -> str:
 
 
 class ConsoleLog:
-    """Print to stderr and append the same line (timestamped) to ``RUN/console.log``."""
+    """Log a status line (logger ``cogrnav.train.run``: stderr, hidden by ``--quiet``) and append
+    the same line (timestamped) to ``RUN/console.log``."""
 
     def __init__(self, path: Path | None, echo: bool = True) -> None:
         self.echo = echo
@@ -91,7 +95,7 @@ class ConsoleLog:
     def info(self, msg: str) -> None:
         stamp = time.strftime("%H:%M:%S")
         if self.echo:
-            print(f"[{stamp}] {msg}", file=sys.stderr, flush=True)
+            log.info(f"[{stamp}] {msg}")
         if self._fh is not None:
             self._fh.write(f"{now_iso()} {msg}\n")
 

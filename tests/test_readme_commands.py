@@ -1,0 +1,96 @@
+"""The README's "Step by step" commands, run exactly as printed, on the smoke dataset.
+
+The test parses the first ``bash`` block under "## Step by step", joins ``\\`` continuations and
+runs every ``cogrnav ...`` line through the ``cogrnav`` entry point in a temporary folder where
+``data/smoke`` is a copy of the session's smoke bake (``smoke_root``). Skipped, and listed by
+:func:`test_readme_skips_only_what_needs_a_network_or_torchrun`:
+
+* ``export OPENAI_API_KEY=...`` and the ``--source llm`` lines (a network and an API key); the
+  file the first LLM line would write is a copy of ``prior.json``, so the ``compare`` line that
+  reads it still runs as printed;
+* the ``torchrun`` line (tests/test_distributed_fast.py runs the same DDP path with 2 ranks).
+
+The commands train with ``--preset quick``; for the test the quick *training* preset is shrunk
+to a few dozen frames (the command lines are unchanged), so the block runs in seconds.
+"""
+
+from __future__ import annotations
+
+import shlex
+import shutil
+from pathlib import Path
+
+import pytest
+import torch
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+SKIPPED = {
+    "export": "sets an API key",
+    "--source llm": "needs an LLM endpoint (network, API key)",
+    "torchrun": "several processes; the DDP path is tests/test_distributed_fast.py",
+}
+
+
+def readme_commands() -> list[tuple[str, str | None]]:
+    """``(command, why skipped or None)`` for every command line of the Step-by-step block."""
+    text = README.read_text()
+    section = text.split("## Step by step", 1)[1]
+    block = section.split("```bash", 1)[1].split("```", 1)[0]
+    out: list[tuple[str, str | None]] = []
+    for raw in block.replace("\\\n", " ").splitlines():
+        words = shlex.split(raw, comments=True)
+        if not words:
+            continue
+        cmd = shlex.join(words)
+        why: str | None = None
+        if words[0] in ("export", "torchrun"):
+            why = SKIPPED[words[0]]
+        elif "--source llm" in cmd:
+            why = SKIPPED["--source llm"]
+        elif words[0] != "cogrnav":
+            why = "not a cogrnav command"
+        out.append((cmd, why))
+    return out
+
+
+def test_readme_skips_only_what_needs_a_network_or_torchrun() -> None:
+    cmds = readme_commands()
+    skipped = [(c.split()[0], w) for c, w in cmds if w is not None]
+    assert skipped == [
+        ("export", SKIPPED["export"]),
+        ("cogrnav", SKIPPED["--source llm"]),
+        ("cogrnav", SKIPPED["--source llm"]),
+        ("torchrun", SKIPPED["torchrun"]),
+    ]
+    assert sum(w is None for _, w in cmds) >= 15
+
+
+def test_readme_step_by_step_commands_run(
+    smoke_root: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from cogrnav.cli import main
+    from cogrnav.train import config as train_config
+
+    shutil.copytree(smoke_root, tmp_path / "data" / "smoke")
+    monkeypatch.chdir(tmp_path)
+    tiny = dict(train_config.PRESETS["smoke"], total_frames=64, checkpoint_every=32, log_every=32,
+                num_envs=2, eval_episodes=4, eval_max_steps=10)  # fmt: skip
+    monkeypatch.setitem(train_config.PRESETS, "quick", tiny)
+    torch.set_num_threads(1)
+    ran = []
+    for cmd, why in readme_commands():
+        words = shlex.split(cmd)
+        if why is not None:
+            if "--source" in words and "--out" in words and Path("prior.json").is_file():
+                stand_in = Path(words[words.index("--out") + 1])
+                if not stand_in.exists():  # what the compare line reads
+                    shutil.copy("prior.json", stand_in)
+            continue
+        assert main(words[1:]) == 0, cmd
+        ran.append(cmd)
+    assert len(ran) >= 15
+    for p in ("prior.json", "prior.png", "prior_scenes.json", "random.jsonl", "oracle.jsonl",
+              "cogr.jsonl", "runs/cogr_tvd/eval/summary.json", "runs/pr/stage2/run.json",
+              "report/report.md"):  # fmt: skip
+        assert (tmp_path / p).is_file(), p
+    assert list((tmp_path / "figs").iterdir())

@@ -83,10 +83,12 @@ def test_bake_presets_follow_the_scheme(tmp_path: Path) -> None:
 def test_resuming_a_bake_under_another_scheme_is_refused(tmp_path: Path) -> None:
     # A dataset baked before split schemes existed (no field) used odd/even.
     (tmp_path / "dataset.json").write_text(
-        json.dumps({"family": "ithor", "seed": 0, "image_size": [8, 8], "shift": None,
+        json.dumps({"format": "cogrnav-offline/1", "family": "ithor", "seed": 0,
+                    "image_size": [8, 8], "shift": None,
                     "splits": {"train": [], "val": [], "test": []}, "scene_room_types": {}})
     )  # fmt: skip
-    fresh = {"family": "ithor", "seed": 0, "image_size": [8, 8], "shift": None,
+    fresh = {"format": "cogrnav-offline/1", "family": "ithor", "seed": 0, "image_size": [8, 8],
+             "shift": None,
              "split_scheme": "contiguous", "splits": {"train": [], "val": [], "test": []},
              "scene_room_types": {}}  # fmt: skip
     with pytest.raises(SystemExit, match="--split-scheme odd_even"):

@@ -14,6 +14,8 @@ from pathlib import Path
 import numpy as np
 import tyro
 
+from cogrnav.errors import DataError, UsageError
+
 
 @dataclass
 class ShowConfig:
@@ -48,7 +50,7 @@ def replay(
     try:
         return replay_path(transitions, index, keys, start, actions)
     except KeyError as e:
-        raise SystemExit(
+        raise DataError(
             f"start viewpoint {start!r} is not a node of this scene's graph.json"
         ) from e
 
@@ -75,14 +77,14 @@ def main(argv: list[str] | None = None) -> int:
     if cfg.episodes is not None:
         lines = [ln for ln in cfg.episodes.read_text().splitlines() if ln.strip()]
         if not 0 <= cfg.index < len(lines):
-            raise SystemExit(
+            raise UsageError(
                 f"{cfg.episodes}: has {len(lines)} episodes, --index {cfg.index} is out of range"
             )
         try:
             ep = json.loads(lines[cfg.index])
             scene_name, start, actions = ep["scene"], ep["start"], [int(a) for a in ep["actions"]]
         except (ValueError, KeyError, TypeError) as e:
-            raise SystemExit(
+            raise DataError(
                 f"{cfg.episodes}: episode {cfg.index} is not a `cogrnav eval` record ({e!r}); "
                 f"write one with `cogrnav eval --episodes-out FILE`"
             ) from None
@@ -91,18 +93,18 @@ def main(argv: list[str] | None = None) -> int:
     elif cfg.actions is not None:
         actions = [int(a) for a in cfg.actions.split(",") if a.strip()]
     if scene_name is None:
-        raise SystemExit("name a scene with --scene (or give --episodes)")
+        raise UsageError("name a scene with --scene (or give --episodes)")
     sc = ds.scene(scene_name)
     scene_json = cfg.data / scene_name / "scene.json"
     if not scene_json.exists():
-        raise SystemExit(
+        raise DataError(
             f"{scene_json} is missing: the top-down map needs our scene.json (bake with cogrnav bake)"
         )
     scene = Scene.load(scene_json)
     path = None
     if actions is not None:
         if start is None:
-            raise SystemExit("--actions needs --start (a viewpoint key such as '1.25|0.50|90|0')")
+            raise UsageError("--actions needs --start (a viewpoint key such as '1.25|0.50|90|0')")
         path = replay(sc.transitions, sc.index, sc.keys, start, actions)
     fig, ax = plt.subplots(figsize=(7, 7))
     draw_scene(ax, scene, highlight=[target] if target else (), path=path)

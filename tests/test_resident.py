@@ -235,3 +235,30 @@ def test_trainer_with_torch_compile(tmp_path: Path) -> None:
     data, prior = make_data(tmp_path)
     res = train(small(data, tmp_path / "run", variant="gal_tvd", compile=True), echo=False)
     assert res["frames"] >= 96
+
+
+@pytest.mark.parametrize("amp", ["off", "bf16"])
+def test_eval_cli_runs_the_resident_path(tmp_path: Path, amp: str) -> None:
+    """`cogrnav eval --agent checkpoint` uses view indices + the store; in float32 its records
+    equal the full-observation evaluator's, in bf16 it still scores every episode."""
+    from tests.test_train_helpers import make_data, small
+
+    from cogrnav.envs.episodes import load_episode_list
+    from cogrnav.evaluate.cli import main as eval_main
+    from cogrnav.train.launch import train
+    from cogrnav.train.policy import load_policy
+
+    data, prior = make_data(tmp_path)
+    run = tmp_path / "run"
+    train(small(data, run, variant="cogr_tvd", prior=prior), echo=False)
+    out = tmp_path / "eps.jsonl"
+    args = ["--agent", "checkpoint", "--checkpoint", str(run), "--data", str(data),
+            "--split", "test", "--episodes-out", str(out), "--no-progress", "--amp", amp]  # fmt: skip
+    assert eval_main(args) == 0
+    got = [json.loads(x) for x in out.read_text().splitlines()]
+    eps = load_episode_list(data, "test")
+    assert len(got) == len(eps)
+    if amp == "off":
+        ref = evaluate(data, "test", load_policy(run), episodes=eps, num_envs=32, progress=False,
+                       config=EnvConfig.for_eval("test"))  # fmt: skip
+        assert got == ref

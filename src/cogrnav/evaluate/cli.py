@@ -55,6 +55,11 @@ class EvalConfig:
     """override the episode cap (default 100, 200 LivingRoom, 500 apartments)"""
     device: str = "cpu"
     """torch device of the checkpoint policy: auto (CUDA when available), cpu, cuda, cuda:N"""
+    amp: Literal["off", "auto", "bf16"] = "off"
+    """checkpoint policy: ``off`` = float32, the reference evaluation (records identical to the
+    full-observation evaluator); ``bf16`` / ``auto`` (bf16 where the hardware has bf16 units)
+    = bf16 autocast, ~1.5x faster on an AMX CPU (docs/benchmarks.md); a logit tie within bf16
+    rounding can then pick another action"""
     progress: bool = True
     """show a progress bar (stderr); --no-progress hides it"""
     quiet: bool = False
@@ -138,9 +143,13 @@ def main(argv: list[str] | None = None) -> int:
             )
             return EXIT_DATA
         agent = load_checkpoint_policy(cfg.checkpoint, cfg.device)
+        from cogrnav.precision import resolve_amp
+
+        agent.amp = resolve_amp(cfg.amp, resolve_device(cfg.device))  # type: ignore[attr-defined]
     # Random and oracle ignore observations, so they run on datasets without feature files.
     needs_features = cfg.agent == "checkpoint"
-    env_cfg = EnvConfig.for_eval(cfg.split, obs_features=needs_features)
+    # View indices + the resident feature store: no per-step copies (the agents here all take it).
+    env_cfg = EnvConfig.for_eval(cfg.split, obs_features=needs_features, observations="indices")
     try:
         records = evaluate(
             ds, cfg.split, agent, episodes=episodes, max_steps=cfg.max_steps,

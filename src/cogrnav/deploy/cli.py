@@ -138,6 +138,21 @@ def gap_table(rows: list[tuple[str, str, dict[str, Any]]]) -> str:
     return "\n".join(lines)
 
 
+def _online_agent(cfg: SimConfig | BagConfig) -> Any:
+    """The online agent both verbs drive: the run's checkpoint with the flags' detector, prior
+    and device (mismatches with the training provenance are refused there)."""
+    from cogrnav.deploy.agent import load_online_agent
+
+    return load_online_agent(
+        cfg.checkpoint,
+        cfg.data,
+        cfg.detector,
+        cfg.device,
+        prior=cfg.prior,
+        allow_detector_mismatch=cfg.allow_detector_mismatch,
+    )
+
+
 def run_sim(cfg: SimConfig, echo: bool = True) -> dict[str, Any]:
     """``cogrnav deploy sim``: returns ``{"rows": [...], "table": str}`` and writes ``cfg.out``."""
     from cogrnav.deploy.agent import load_online_agent
@@ -152,14 +167,7 @@ def run_sim(cfg: SimConfig, echo: bool = True) -> dict[str, Any]:
     if cfg.translation_noise < 0 or cfg.rotation_noise < 0:
         raise UsageError("--translation-noise and --rotation-noise must be >= 0")
     apply_threads(cfg.threads)
-    agent = load_online_agent(
-        cfg.checkpoint,
-        cfg.data,
-        cfg.detector,
-        cfg.device,
-        prior=cfg.prior,
-        allow_detector_mismatch=cfg.allow_detector_mismatch,
-    )
+    agent = _online_agent(cfg)
     from cogrnav.offline.reader import OfflineDataset
 
     ds = OfflineDataset(agent.provenance["data"])
@@ -255,7 +263,6 @@ def run_sim(cfg: SimConfig, echo: bool = True) -> dict[str, Any]:
 
 def run_bag(cfg: BagConfig, echo: bool = True) -> dict[str, Any]:
     """``cogrnav deploy bag``: see :func:`cogrnav.deploy.bag.run_on_bag`."""
-    from cogrnav.deploy.agent import load_online_agent
     from cogrnav.deploy.bag import run_on_bag
     from cogrnav.deploy.motion import MotionParams
     from cogrnav.perception.data import apply_threads
@@ -265,14 +272,7 @@ def run_bag(cfg: BagConfig, echo: bool = True) -> dict[str, Any]:
     if Path(cfg.out).exists():
         raise UsageError(f"--out {cfg.out} exists; rosbag2 writes a new folder, choose another")
     apply_threads(cfg.threads)
-    agent = load_online_agent(
-        cfg.checkpoint,
-        cfg.data,
-        cfg.detector,
-        cfg.device,
-        prior=cfg.prior,
-        allow_detector_mismatch=cfg.allow_detector_mismatch,
-    )
+    agent = _online_agent(cfg)
     summary = run_on_bag(
         agent,
         cfg.in_,

@@ -304,6 +304,18 @@ def test_presets_exist_and_are_independent_copies() -> None:
         PerceptionConfig.preset("huge")
 
 
+def test_use_bf16_reads_the_instance_setting_not_the_class_default(monkeypatch) -> None:
+    import cogrnav.perception.resnet as resnet
+
+    cpu = torch.device("cpu")
+    monkeypatch.setattr(resnet, "bf16_supported", lambda device: True)
+    assert PerceptionConfig(bf16="off").use_bf16(cpu) is False
+    assert PerceptionConfig(bf16="auto").use_bf16(cpu) is True
+    monkeypatch.setattr(resnet, "bf16_supported", lambda device: False)
+    assert PerceptionConfig(bf16="on").use_bf16(cpu) is True
+    assert PerceptionConfig(bf16="auto").use_bf16(cpu) is False
+
+
 # --- GloVe ---------------------------------------------------------------------------------
 
 

@@ -274,3 +274,30 @@ def test_maps_detector_needs_the_resnet_backbone_and_224px(tmp_path: Path) -> No
         train_detr([root / "FloorPlan1"], meta["categories"], 1, bad, torch.device("cpu"), 0, sd)
     with pytest.raises(FileNotFoundError, match="resnet18_featuremap.hdf5"):
         train_detr([root / "FloorPlan1"], meta["categories"], 1, cfg, torch.device("cpu"), 0, sd)
+
+
+def test_fine_tuning_from_a_local_pretrained_detector_replaces_the_class_head(
+    tmp_path: Path,
+) -> None:
+    """``init_from`` (the paper preset's COCO DETR-R50 path). A COCO checkpoint cannot be
+    downloaded here, so a tiny DETR with 91 labels saved by ``save_pretrained`` stands in for
+    it: the fine-tuned model keeps its weights except the new 22-class head."""
+    root = tmp_path / "data"
+    make_toy_dataset(root, {"train": ["FloorPlan1"], "val": [], "test": []}, views_per_scene=4)
+    meta = json.loads((root / "dataset.json").read_text())
+    coco = build_detr(tiny_cfg().detr, [f"coco{i}" for i in range(91)])
+    coco.save_pretrained(tmp_path / "coco")
+    cfg = dataclasses.replace(tiny_cfg().detr, init_from=tmp_path / "coco", steps=2, lr=0.0)
+    cfg.lr_backbone = 0.0
+    model, prov = train_detr(
+        [root / "FloorPlan1"], meta["categories"], 1, cfg, torch.device("cpu"), 0, None
+    )
+    assert model.class_labels_classifier.out_features == len(meta["categories"]) + 1
+    assert prov["backbone_init"].startswith("pretrained detector")
+    assert prov["config"]["init_from"] == str(tmp_path / "coco")
+    ours, theirs = model.state_dict(), coco.state_dict()
+    key = "model.backbone.model.embedder.embedder.convolution.weight"
+    torch.testing.assert_close(ours[key], theirs[key])  # lr 0: the pretrained weights kept
+    with pytest.raises(FileNotFoundError, match="save_pretrained"):
+        bad = dataclasses.replace(cfg, init_from=tmp_path / "nothing")
+        train_detr([root / "FloorPlan1"], meta["categories"], 1, bad, torch.device("cpu"), 0, None)

@@ -62,6 +62,10 @@ class RunConfig:
     """Torch device for training and evaluation."""
     data: Path | None = None
     """Use an already baked dataset instead of baking the preset's."""
+    detector: Literal["oracle", "detr"] | None = None
+    """Detections of the baked dataset: ``oracle`` (ground-truth boxes, labelled
+    ``oracle-detection``; smoke's and quick's default) or ``detr`` (the preset's learned
+    detector, trained on the training rooms inside the bake: RT-DETR for quick)."""
     shift: str | None = None
     """Placement shift of the TEST scenes (cogrnav.scenes.SHIFTS), e.g. fig1."""
     split_scheme: Literal["contiguous", "odd_even"] = "contiguous"
@@ -221,6 +225,7 @@ def run(cfg: RunConfig) -> Path:
                 family=cfg.family,
                 shift=cfg.shift,
                 split_scheme=cfg.split_scheme,
+                detector=cfg.detector,
                 progress=cfg.progress,
                 quiet=cfg.quiet,
             )

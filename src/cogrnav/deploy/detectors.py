@@ -197,7 +197,7 @@ class DetrDetector:
         self, rgb: np.ndarray, layer3: Tensor, visual: np.ndarray, ids: np.ndarray | None
     ) -> dict[str, np.ndarray]:
         from cogrnav.perception.data import to_tensor
-        from cogrnav.perception.detr import export_rows, forward_detr
+        from cogrnav.perception.detr import export_rows, forward_detr, uses_sigmoid
 
         if self.inputs == "resnet18_maps":
             x = torch.from_numpy(visual[None]).to(self.device)  # the stored float16 map
@@ -205,6 +205,9 @@ class DetrDetector:
             x = to_tensor([rgb], self.image_size).to(self.device)
         out = forward_detr(self.model, x, self.inputs)
         logits = out.logits[0]
+        # A COCO model's logits become softmax-style per-category logits; the dataset's own
+        # detector may be a sigmoid family (RT-DETR).
+        sigmoid = self.category_of_label is None and uses_sigmoid(self.model)
         if self.category_of_label is not None:
             logits = self._category_logits(logits)
         return export_rows(
@@ -214,6 +217,7 @@ class DetrDetector:
             rgb.shape[1],
             rgb.shape[0],
             self.threshold,
+            sigmoid,
         )
 
 

@@ -1,13 +1,20 @@
-"""Average precision at an IoU threshold (PASCAL-VOC style, all-point interpolation).
+"""Average precision at an IoU threshold (PASCAL-VOC style, all-point interpolation by default).
 
 Small and dependency-free so the detector's held-out mAP@0.5 can be computed anywhere.
+``interpolation="coco101"`` gives COCO's 101-recall-point AP instead (equal to pycocotools'
+COCOeval at one IoU threshold, area range ``all``; tests/test_ap_pycocotools.py checks it). The two
+differ by at most 0.01 per class: both average the same monotone precision envelope over recall,
+one as an integral, the other at recall 0, 0.01, ..., 1.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
+
+Interpolation = Literal["all", "coco101"]
 
 
 def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -23,11 +30,16 @@ def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.where(union > 0, inter / np.maximum(union, 1e-12), 0.0)
 
 
-def average_precision(scores: np.ndarray, tp: np.ndarray, n_gt: int) -> float:
+def average_precision(
+    scores: np.ndarray, tp: np.ndarray, n_gt: int, interpolation: Interpolation = "all"
+) -> float:
     """AP from per-detection scores and true-positive flags; NaN when there is no ground truth.
 
-    Precision is made monotone (the envelope) and integrated over every recall step.
+    Precision is made monotone (the envelope). ``all``: integrated over every recall step (VOC
+    2010+). ``coco101``: averaged at recall 0, 0.01, ..., 1, 0 above the highest recall (COCO).
     """
+    if interpolation not in ("all", "coco101"):
+        raise ValueError(f"interpolation must be 'all' or 'coco101', not {interpolation!r}")
     if n_gt == 0:
         return float("nan")
     if len(scores) == 0:
@@ -38,6 +50,12 @@ def average_precision(scores: np.ndarray, tp: np.ndarray, n_gt: int) -> float:
     cfp = np.cumsum(1.0 - hits)
     recall = ctp / n_gt
     precision = ctp / np.maximum(ctp + cfp, 1e-12)
+    if interpolation == "coco101":
+        envelope = np.maximum.accumulate(precision[::-1])[::-1]
+        # pycocotools' recall thresholds and lookup (first detection reaching each recall).
+        idx = np.searchsorted(recall, np.linspace(0.0, 1.0, 101), side="left")
+        at = envelope[np.minimum(idx, len(recall) - 1)]
+        return float(np.where(idx < len(recall), at, 0.0).mean())
     mrec = np.concatenate([[0.0], recall, [1.0]])
     mpre = np.concatenate([[0.0], precision, [0.0]])
     mpre = np.maximum.accumulate(mpre[::-1])[::-1]
@@ -57,12 +75,16 @@ class ImageDetections:
 
 
 def mean_average_precision(
-    images: list[ImageDetections], num_classes: int, iou_threshold: float = 0.5
+    images: list[ImageDetections],
+    num_classes: int,
+    iou_threshold: float = 0.5,
+    interpolation: Interpolation = "all",
 ) -> tuple[float, np.ndarray, np.ndarray]:
     """(mAP over classes that have ground truth, AP per class (C,) with NaN = no gt, gt counts (C,)).
 
     Per class, detections of all images are ranked by score; each is a true positive if its
     best-IoU unmatched gt box of that class in its image has IoU >= ``iou_threshold``.
+    ``interpolation``: see :func:`average_precision`.
     """
     ap = np.full(num_classes, np.nan)
     n_gt = np.zeros(num_classes, dtype=np.int64)
@@ -90,6 +112,6 @@ def mean_average_precision(
                         hit = True
                 scores.append(float(s[i]))
                 tps.append(hit)
-        ap[c] = average_precision(np.array(scores), np.array(tps), int(n_gt[c]))
+        ap[c] = average_precision(np.array(scores), np.array(tps), int(n_gt[c]), interpolation)
     valid = ~np.isnan(ap)
     return (float(ap[valid].mean()) if valid.any() else float("nan")), ap, n_gt

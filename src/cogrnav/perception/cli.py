@@ -44,7 +44,14 @@ class Train:
     data: Path
     """Dataset root (with dataset.json and baked scenes incl. images.hdf5 + gt_boxes.json)."""
     preset: Literal["smoke", "quick", "paper"] = "quick"
-    """Detector size + schedule preset: smoke (seconds), quick (CPU minutes), paper (GPU)."""
+    """Detector size + schedule preset: smoke (seconds), quick (CPU minutes; RT-DETR), paper
+    (GPU; the paper's DETR)."""
+    arch: Literal["detr", "rt_detr"] | None = None
+    """Override the preset's detector family: ``detr`` (quick: the DETR on stored maps) or
+    ``rt_detr`` (quick's default)."""
+    curve_every: int | None = None
+    """Measure val mAP@0.5 every this many steps (on a fixed 400-view subset) into the
+    provenance's ``map_curve`` (0 = never)."""
     steps: int | None = None
     """Override the preset's optimiser steps."""
     batch_size: int | None = None
@@ -68,6 +75,11 @@ class Train:
     """Seed of sampling, flips and initialisation."""
     init_backbone: bool = True
     """Start the backbone from ROOT/weights/resnet18.pt (the dataset's ResNet-18)."""
+    init_from: Path | None = None
+    """Fine-tune a pretrained transformers detector from this local folder (e.g. COCO
+    ``facebook/detr-resnet-50`` saved with save_pretrained) instead of building one."""
+    bf16: bool | None = None
+    """Override bf16 autocast during training (the paper preset uses it on a CUDA GPU)."""
     force: bool = False
     """Retrain even if ROOT/weights/detr holds a detector trained with the same settings."""
     progress: bool = True
@@ -84,6 +96,7 @@ class Train:
         if self.lr is not None and not self.lr > 0:
             raise UsageError(f"--lr must be > 0, got {self.lr!r}")
         check_range("--threads", self.threads, low=0)
+        check_range("--curve-every", self.curve_every, low=0)
 
 
 @dataclass
@@ -149,7 +162,14 @@ class Export:
 
 def _config(args: Train) -> PerceptionConfig:
     cfg = PerceptionConfig.preset(args.preset)
+    if args.arch is not None:
+        try:
+            cfg.with_arch(args.preset, args.arch)
+        except ValueError as e:
+            raise UsageError(f"--arch: {e}") from e
     d = cfg.detr
+    if args.curve_every is not None:
+        d.curve_every = args.curve_every
     if args.steps is not None:
         d.steps = args.steps
     if args.batch_size is not None:
@@ -170,6 +190,10 @@ def _config(args: Train) -> PerceptionConfig:
     if args.device is not None:
         cfg.device = args.device
     d.init_backbone = args.init_backbone
+    if args.init_from is not None:
+        d.init_from = args.init_from
+    if args.bf16 is not None:
+        d.train_bf16 = args.bf16
     if not args.progress:
         d.log_every = 0  # the periodic loss lines are this subcommand's progress display
     cfg.torch_threads = args.threads
@@ -232,6 +256,7 @@ def run_eval(args: Eval) -> dict[str, Any]:
         device,
         args.batch_size,
         inputs_of(prov),
+        bool(prov.get("train_bf16", False)),
     )
     _print_eval(args.split, res)
     if args.out is not None:
@@ -262,6 +287,7 @@ def run_export(args: Export) -> list[dict[str, Any]]:
         "detr": model,
         "image_size": int(prov["config"]["image_size"]),
         "inputs": inputs_of(prov),
+        "bf16": bool(prov.get("train_bf16", False)),
     }
     scenes = args.scenes or [s for names in meta["splits"].values() for s in names]
     infos = []

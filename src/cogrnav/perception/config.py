@@ -17,7 +17,14 @@ PresetName = Literal["smoke", "quick", "paper"]
 
 @dataclass
 class DetrTrainConfig:
-    """Size and optimisation of the DETR detector (``transformers.DetrForObjectDetection``)."""
+    """Size and optimisation of the DETR-family detector (``transformers``' DETR or RT-DETR)."""
+
+    arch: Literal["detr", "rt_detr"] = "detr"
+    """``detr``: ``DetrForObjectDetection`` (the paper's; Hungarian loss with a softmax no-object
+    class). ``rt_detr``: ``RTDetrForObjectDetection`` (Zhao et al. 2024), the DETR family's
+    fast-converging member: multi-scale ResNet-18 features (strides 8/16/32), queries initialised
+    from the top-scoring encoder tokens, denoising queries and a varifocal (sigmoid) loss. It
+    reads pixels only."""
 
     num_queries: int = 100
     """Object queries per image (DETR's N). The lineage's 22cls export keeps one query per class."""
@@ -31,6 +38,18 @@ class DetrTrainConfig:
     """Feed-forward width of every encoder/decoder layer."""
     attention_heads: int = 8
     """Attention heads per layer."""
+    encoder_hidden_dim: int = 256
+    """``rt_detr``: width of the hybrid encoder (AIFI + CCFM) over the three feature levels."""
+    hidden_expansion: float = 1.0
+    """``rt_detr``: channel expansion of the encoder's CSP fusion blocks (RT-DETR-R18 uses 0.5)."""
+    num_denoising: int = 100
+    """``rt_detr``: denoising queries per image (noised gt boxes and labels; 0 = off)."""
+    freeze_backbone_bn: bool = True
+    """Replace the backbone's batch norms by frozen ones (DETR's and RT-DETR's default for an
+    ImageNet backbone). False = train them, for a backbone that still has to learn."""
+    train_bf16: bool = False
+    """bfloat16 autocast during training where the device supports it (see
+    ``PerceptionConfig.bf16``; about 2x faster on AMX CPUs); weights stay float32."""
     dropout: float = 0.1
     """Transformer dropout (DETR's 0.1; 0 converges faster in short schedules on small data)."""
     inputs: Literal["pixels", "resnet18_maps"] = "pixels"
@@ -60,6 +79,12 @@ class DetrTrainConfig:
     """Linear learning-rate warm-up steps (0 = none)."""
     eos_coefficient: float = 0.1
     """Weight of the no-object class in the classification loss (DETR's 0.1)."""
+    init_from: Path | None = None
+    """A local folder with a pretrained transformers detector (``save_pretrained`` layout, e.g.
+    ``facebook/detr-resnet-50`` fetched on a machine with internet; its timm backbone needs
+    ``pip install timm``). Training then fine-tunes that model with a new 22-class head; its
+    architecture (backbone, sizes, queries) comes from the folder and the size fields above are
+    ignored. None = build the model from this config."""
     init_backbone: bool = True
     """Initialise the DETR backbone from the dataset's ResNet-18 weights (user ImageNet file or the
     self-pretrained one), as DETR starts from an ImageNet backbone. False = random backbone."""
@@ -71,6 +96,11 @@ class DetrTrainConfig:
     """Held-out splits evaluated (mAP@0.5 per category) after training inside ``bake``."""
     log_every: int = 50
     """Print the training loss every this many steps (0 = never)."""
+    curve_every: int = 0
+    """Every this many steps, measure mAP@0.5 on ``curve_views`` views of the val split and add it
+    to the provenance's ``map_curve`` (0 = never; costs inference time)."""
+    curve_views: int = 400
+    """Val views (evenly spaced, fixed) of each ``curve_every`` measurement."""
 
 
 @dataclass
@@ -89,6 +119,11 @@ class PerceptionConfig:
     """Adam learning rate of the self-pretraining."""
     pretrain_image_size: int = 224
     """Input size during self-pretraining (smaller is faster on CPU; features are always 224)."""
+    pretrain_task: Literal["presence", "presence+grid"] = "presence"
+    """Self-pretraining target. ``presence``: which categories are in the image (BCE on ``fc``).
+    ``presence+grid``: that plus, per cell of the layer4 grid, which categories' gt boxes overlap
+    the cell (a 1x1-conv head on layer4, BCE; the head is not saved, the weights file keeps
+    torchvision's layout). A denser, still free, supervision of the same boxes."""
     detector: Literal["oracle", "detr"] = "oracle"
     """``oracle``: boxes/labels from the id buffer, labelled ``oracle-detection``; ``detr``: a
     DETR trained on the training scenes' images."""
@@ -116,7 +151,6 @@ class PerceptionConfig:
     """Let the bake run scenes of these stages in worker processes (each re-loads the weights);
     False = one process using torch's intra-op threads (better on a GPU or a few cores)."""
 
-    @classmethod
     def use_bf16(self, device: Any) -> bool:
         """Whether feature extraction runs in bfloat16 on ``device`` (see ``bf16``)."""
         from cogrnav.perception.resnet import bf16_supported
@@ -129,6 +163,16 @@ class PerceptionConfig:
         if name not in PRESETS:
             raise ValueError(f"unknown perception preset {name!r}; choose one of {sorted(PRESETS)}")
         return dataclasses.replace(PRESETS[name], detr=dataclasses.replace(PRESETS[name].detr))
+
+    def with_arch(self, preset: str, arch: str) -> None:
+        """Switch ``detr`` to ``preset``'s schedule for ``arch`` (``DETR_PRESETS``), in place."""
+        if self.detr.arch == arch:
+            return
+        key = (preset, arch)
+        if key not in DETR_PRESETS:
+            have = sorted(f"{p}/{a}" for p, a in DETR_PRESETS)
+            raise ValueError(f"no {arch!r} detector schedule for preset {preset!r}; have {have}")
+        self.detr = dataclasses.replace(DETR_PRESETS[key])
 
 
 # A DETR small enough to learn in minutes on 2 CPU cores: it reads the dataset's stored ResNet-18
@@ -152,6 +196,51 @@ _CPU_DETR = DetrTrainConfig(
     log_every=250,
 )
 
+# RT-DETR-R18-like, shrunk for 2 CPU cores: the DETR family's fast-converging member (dense
+# query initialisation from encoder tokens, denoising, varifocal loss) on the pixels at 224 px,
+# the backbone (the dataset's ResNet-18) trained with it in bf16. Its measured held-out mAP is
+# in docs/perception.md.
+_CPU_RTDETR = DetrTrainConfig(
+    arch="rt_detr",
+    inputs="pixels",
+    num_queries=30,
+    num_denoising=30,
+    d_model=256,
+    encoder_hidden_dim=128,
+    hidden_expansion=0.5,
+    encoder_layers=1,
+    decoder_layers=3,
+    ffn_dim=1024,
+    dropout=0.0,
+    image_size=224,
+    steps=1200,
+    batch_size=16,
+    lr=2e-4,
+    lr_backbone=1e-4,
+    warmup_steps=100,
+    flip=True,
+    freeze_backbone_bn=False,
+    train_bf16=True,
+    log_every=100,
+)
+
+DETR_PRESETS: dict[tuple[str, str], DetrTrainConfig] = {
+    ("quick", "detr"): _CPU_DETR,
+    ("quick", "rt_detr"): _CPU_RTDETR,
+    ("smoke", "rt_detr"): dataclasses.replace(
+        _CPU_RTDETR,
+        steps=4,
+        batch_size=2,
+        image_size=64,
+        num_queries=10,
+        num_denoising=10,
+        decoder_layers=1,
+        log_every=0,
+    ),
+}
+"""Detector schedules for ``(preset, arch)`` pairs other than a preset's own ``detr``
+(``cogrnav detector train --arch``)."""
+
 PRESETS: dict[str, PerceptionConfig] = {
     "smoke": PerceptionConfig(
         pretrain_steps=3,
@@ -174,7 +263,7 @@ PRESETS: dict[str, PerceptionConfig] = {
         pretrain_steps=200,
         pretrain_batch=16,
         pretrain_image_size=96,
-        detr=_CPU_DETR,
+        detr=_CPU_RTDETR,
     ),
     "paper": PerceptionConfig(
         pretrain_steps=5000,
@@ -182,6 +271,7 @@ PRESETS: dict[str, PerceptionConfig] = {
         pretrain_image_size=224,
         batch_size=128,
         device="cuda",
-        detr=DetrTrainConfig(),
+        # The lineage's 300 px DETR, bf16 autocast; 64 images a step fit an 80 GB GPU easily.
+        detr=DetrTrainConfig(batch_size=64, train_bf16=True),
     ),
 }

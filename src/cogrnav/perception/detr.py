@@ -38,28 +38,62 @@ from cogrnav.perception.data import GtBoxes, SceneImages, to_tensor
 PROVENANCE_FILE = "provenance.json"
 
 
-def build_detr(cfg: DetrTrainConfig, categories: list[str]) -> Any:
-    """A randomly initialised ``DetrForObjectDetection`` with a ResNet-18 backbone (stage4, 512 ch).
+def _resnet18_config(out_features: list[str]) -> Any:
+    from transformers import ResNetConfig
 
-    Built from configs only (``backbone_config`` = a local ResNetConfig); no hub access.
-    """
-    from transformers import DetrConfig, DetrForObjectDetection, ResNetConfig
-
-    # kwargs through dicts: transformers' config signatures are looser than their type stubs.
-    backbone_kw: dict[str, Any] = {
+    # kwargs through a dict: transformers' config signatures are looser than their type stubs.
+    kw: dict[str, Any] = {
         "embedding_size": 64,
         "hidden_sizes": [64, 128, 256, 512],
         "depths": [2, 2, 2, 2],
         "layer_type": "basic",
-        "out_features": ["stage4"],
+        "out_features": out_features,
     }
-    backbone = ResNetConfig(**backbone_kw)
-    detr_kw: dict[str, Any] = dict(
-        backbone_config=backbone,
-        num_queries=cfg.num_queries,
+    return ResNetConfig(**kw)
+
+
+def build_detr(cfg: DetrTrainConfig, categories: list[str]) -> Any:
+    """A randomly initialised detector of ``cfg.arch`` with a ResNet-18 backbone.
+
+    ``detr``: ``DetrForObjectDetection`` on stage4 (512 ch, stride 32). ``rt_detr``:
+    ``RTDetrForObjectDetection`` on stages 2-4 (128/256/512 ch, strides 8/16/32). Built from
+    configs only (``backbone_config`` = a local ResNetConfig); no hub access.
+    """
+    labels: dict[str, Any] = dict(
         num_labels=len(categories),
         id2label=dict(enumerate(categories)),
         label2id={c: i for i, c in enumerate(categories)},
+    )
+    if cfg.arch == "rt_detr":
+        from transformers import RTDetrConfig, RTDetrForObjectDetection
+
+        e = cfg.encoder_hidden_dim
+        rt_kw: dict[str, Any] = dict(
+            backbone_config=_resnet18_config(["stage2", "stage3", "stage4"]),
+            encoder_in_channels=[128, 256, 512],
+            feat_strides=[8, 16, 32],
+            encoder_hidden_dim=e,
+            decoder_in_channels=[e, e, e],
+            encoder_ffn_dim=4 * e,
+            encoder_attention_heads=cfg.attention_heads,
+            hidden_expansion=cfg.hidden_expansion,
+            d_model=cfg.d_model,
+            decoder_ffn_dim=cfg.ffn_dim,
+            decoder_attention_heads=cfg.attention_heads,
+            decoder_layers=cfg.decoder_layers,
+            encoder_layers=cfg.encoder_layers,
+            num_queries=cfg.num_queries,
+            num_denoising=cfg.num_denoising,
+            dropout=cfg.dropout,
+            freeze_backbone_batch_norms=cfg.freeze_backbone_bn,
+            **labels,
+        )
+        return RTDetrForObjectDetection(RTDetrConfig(**rt_kw))
+    from transformers import DetrConfig, DetrForObjectDetection
+
+    detr_kw: dict[str, Any] = dict(
+        backbone_config=_resnet18_config(["stage4"]),
+        num_queries=cfg.num_queries,
         d_model=cfg.d_model,
         encoder_layers=cfg.encoder_layers,
         decoder_layers=cfg.decoder_layers,
@@ -70,8 +104,50 @@ def build_detr(cfg: DetrTrainConfig, categories: list[str]) -> Any:
         dropout=cfg.dropout,
         auxiliary_loss=True,
         eos_coefficient=cfg.eos_coefficient,
+        **labels,
     )
     return DetrForObjectDetection(DetrConfig(**detr_kw))
+
+
+SIGMOID_MODELS = frozenset({"rt_detr", "rt_detr_v2", "deformable_detr", "conditional_detr"})
+"""transformers detectors trained with a focal/varifocal (per-class sigmoid) loss: their logits
+have C columns and no no-object class."""
+
+
+def uses_sigmoid(model: Any) -> bool:
+    """Whether ``model``'s logits are per-class sigmoid logits (no no-object column)."""
+    return str(getattr(model.config, "model_type", "")) in SIGMOID_MODELS
+
+
+def class_probs(logits: Tensor, sigmoid: bool) -> Tensor:
+    """(Q, C [+1]) logits -> (Q, C) class probabilities: sigmoid per class, or the softmax over
+    C + no-object with the no-object column dropped (DETR)."""
+    if sigmoid:
+        return logits.float().sigmoid()
+    return logits.float().softmax(-1)[..., :-1]
+
+
+def load_pretrained(folder: Path, categories: list[str]) -> Any:
+    """A pretrained transformers detector from a local folder (e.g. a COCO DETR-R50), with its
+    class head replaced by a fresh one for ``categories`` (``ignore_mismatched_sizes``)."""
+    from transformers import AutoModelForObjectDetection
+
+    folder = Path(folder)
+    if not (folder / "config.json").is_file():
+        raise FileNotFoundError(
+            f"{folder}/config.json: missing; DetrTrainConfig.init_from needs a folder written by "
+            "save_pretrained, e.g. DetrForObjectDetection.from_pretrained("
+            "'facebook/detr-resnet-50').save_pretrained(FOLDER) on a machine with internet"
+        )
+    kw: dict[str, Any] = dict(
+        num_labels=len(categories),
+        id2label=dict(enumerate(categories)),
+        label2id={c: i for i, c in enumerate(categories)},
+        ignore_mismatched_sizes=True,
+        local_files_only=True,
+    )
+    with _quiet_transformers():
+        return AutoModelForObjectDetection.from_pretrained(folder, **kw)
 
 
 def resnet_to_hf_backbone(sd: dict[str, Tensor]) -> dict[str, Tensor]:
@@ -114,12 +190,18 @@ def init_backbone(model: Any, sd: dict[str, Tensor]) -> None:
     """Copy ResNet-18 weights (torchvision names) into the DETR backbone; every key must match."""
     backbone = model.model.backbone
     mapped = resnet_to_hf_backbone(sd)
-    own = backbone.state_dict()
+    own = {k: v for k, v in backbone.state_dict().items() if not k.endswith("num_batches_tracked")}
     missing = sorted(set(own) - set(mapped))
     extra = sorted(set(mapped) - set(own))
     if missing or extra:
         raise KeyError(f"DETR backbone key mismatch: missing {missing[:5]}, unexpected {extra[:5]}")
-    backbone.load_state_dict(mapped, strict=True)
+    # strict except for trainable batch norms' step counters, which torchvision files drop too.
+    result = backbone.load_state_dict(mapped, strict=False)
+    bad = [k for k in result.missing_keys if not k.endswith("num_batches_tracked")]
+    if bad or result.unexpected_keys:
+        raise KeyError(
+            f"DETR backbone key mismatch: missing {bad[:5]}, {result.unexpected_keys[:5]}"
+        )
 
 
 def _targets(gt: GtBoxes, width: int, height: int, flip: bool) -> dict[str, Tensor]:
@@ -182,9 +264,14 @@ def forward_detr(
     embedding of the 7 x 7 grid itself), so everything after the backbone is transformers' code.
     """
     if inputs == "resnet18_maps":
+        if uses_sigmoid(model):
+            raise ValueError(
+                f"{model.config.model_type} reads pixels only (multi-scale features); "
+                "use DetrTrainConfig.inputs='pixels'"
+            )
         emb = model.model.input_projection(x.float()).flatten(2).transpose(1, 2)  # (B, 49, d)
         return model(pixel_values=None, inputs_embeds=emb, labels=labels)
-    return model(pixel_values=x, labels=labels)
+    return model(pixel_values=_pixels(x), labels=labels)
 
 
 def _lr_factor(step: int, cfg: DetrTrainConfig) -> float:
@@ -205,8 +292,11 @@ def train_detr(
     seed: int,
     backbone_sd: dict[str, Tensor] | None,
     log: Any = None,
+    curve_dirs: list[Path] | None = None,
 ) -> tuple[Any, dict[str, Any]]:
     """Train DETR on every view of ``scene_dirs`` (the training scenes). Returns (model, provenance).
+
+    ``curve_dirs`` (val scenes): where ``cfg.curve_every`` measures the mAP curve.
 
     Each step samples ``cfg.batch_size`` views uniformly with a seeded generator (views without
     objects are kept: DETR must also learn "no object"), optionally flips them, and minimises
@@ -220,10 +310,25 @@ def train_detr(
     t0 = time.perf_counter()
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
-    model = build_detr(cfg, categories)
-    if cfg.init_backbone and backbone_sd is not None:
-        init_backbone(model, backbone_sd)
+    if cfg.init_from is not None:
+        if cfg.inputs != "pixels":
+            raise ValueError("DetrTrainConfig.init_from fine-tunes a pretrained model on pixels")
+        model = load_pretrained(cfg.init_from, categories)
+    else:
+        model = build_detr(cfg, categories)
+        if cfg.init_backbone and backbone_sd is not None:
+            init_backbone(model, backbone_sd)
     use_maps = cfg.inputs == "resnet18_maps"
+    if use_maps and cfg.arch != "detr":
+        raise ValueError(
+            f"DetrTrainConfig.arch={cfg.arch!r} reads multi-scale pixel features: set "
+            "inputs='pixels' (only arch='detr' can read the stored 7 x 7 maps)"
+        )
+    from cogrnav.perception.resnet import bf16_supported
+
+    amp = bool(cfg.train_bf16 and bf16_supported(device))
+    curve_items = _curve_items(curve_dirs or [], cfg.curve_views) if cfg.curve_every else []
+    map_curve: list[dict[str, float]] = []
     if use_maps:
         if backbone_sd is None or not cfg.init_backbone:
             raise ValueError(
@@ -240,6 +345,8 @@ def train_detr(
         # Frozen: the stored maps are this backbone's output, so nothing would train it anyway.
         model.model.freeze_backbone()
     model.to(device).train()
+    if not use_maps:
+        fast_layout(model)
     scenes = [SceneImages(d) for d in scene_dirs]
     try:
         items = [(si, k) for si, s in enumerate(scenes) for k in s.keys]
@@ -297,20 +404,30 @@ def train_detr(
                 x = torch.from_numpy(bank[idx]).to(device)  # (B, 512, 7, 7)
             else:
                 x = to_tensor(imgs, cfg.image_size).to(device)
-            out = forward_detr(model, x, cfg.inputs, labels)
+            with torch.autocast(device.type, dtype=torch.bfloat16, enabled=amp):
+                out = forward_detr(model, x, cfg.inputs, labels)
             opt.zero_grad(set_to_none=True)
             out.loss.backward()
             if cfg.grad_clip > 0:
                 torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
             opt.step()
             rec = {"loss": float(out.loss.detach())}
-            for k in ("loss_ce", "loss_bbox", "loss_giou"):
+            for k in ("loss_ce", "loss_vfl", "loss_bbox", "loss_giou"):
                 if out.loss_dict and k in out.loss_dict:
                     rec[k] = float(out.loss_dict[k].detach())
             curve.append(rec)
             if log is not None and cfg.log_every and (step + 1) % cfg.log_every == 0:
                 recent = np.mean([r["loss"] for r in curve[-cfg.log_every :]])
                 log(f"detr step {step + 1}/{cfg.steps} loss {recent:.4f}")
+            if curve_items and (step + 1) % cfg.curve_every == 0:
+                model.eval()
+                m = _curve_map(model, curve_items, categories, min_pixels, cfg, device, amp)
+                model.train()
+                map_curve.append(
+                    {"step": step + 1, "seconds": round(time.perf_counter() - t0, 1), "mAP@0.5": m}
+                )
+                if log is not None:
+                    log(f"detr step {step + 1}: val mAP@0.5 {m:.4f} on {len(curve_items)} views")
     finally:
         for s in scenes:
             s.close()
@@ -320,7 +437,10 @@ def train_detr(
     n_avg = max(1, min(20, len(losses) // 5))
     prov = {
         "source": "trained",
-        "implementation": "transformers.DetrForObjectDetection (ResNet-18 backbone)",
+        "implementation": f"transformers.{type(model).__name__} (ResNet-18 backbone)",
+        "arch": cfg.arch,
+        "train_bf16": amp,
+        "map_curve": map_curve,
         "inputs": cfg.inputs,
         "scenes": [d.name for d in scene_dirs],
         "views": len(items),
@@ -330,7 +450,13 @@ def train_detr(
         "config": _cfg_dict(cfg),
         "seed": seed,
         "device": str(device),
-        "backbone_init": "resnet18 weights" if (cfg.init_backbone and backbone_sd) else "random",
+        "backbone_init": (
+            f"pretrained detector {cfg.init_from}"
+            if cfg.init_from is not None
+            else "resnet18 weights"
+            if (cfg.init_backbone and backbone_sd)
+            else "random"
+        ),
         "loss_first": float(np.mean(losses[:n_avg])),
         "loss_last": float(np.mean(losses[-n_avg:])),
         "loss_curve": [{kk: round(v, 5) for kk, v in r.items()} for r in curve[::every]],
@@ -340,11 +466,55 @@ def train_detr(
     return model, prov
 
 
+def _curve_items(scene_dirs: list[Path], n: int) -> list[tuple[Path, str]]:
+    """``n`` fixed, evenly spaced (scene, key) views over ``scene_dirs``."""
+    allk: list[tuple[Path, str]] = []
+    for d in scene_dirs:
+        with SceneImages(d) as s:
+            allk += [(d, k) for k in s.keys]
+    if not allk:
+        return []
+    idx = np.linspace(0, len(allk) - 1, min(n, len(allk))).round().astype(int)
+    return [allk[i] for i in np.unique(idx)]
+
+
+@torch.no_grad()
+def _curve_map(
+    model: Any,
+    items: list[tuple[Path, str]],
+    categories: list[str],
+    min_pixels: int,
+    cfg: DetrTrainConfig,
+    device: torch.device,
+    amp: bool,
+) -> float:
+    records: list[ImageDetections] = []
+    sig = uses_sigmoid(model)
+    by_dir: dict[Path, list[str]] = {}
+    for d, k in items:
+        by_dir.setdefault(d, []).append(k)
+    for d, keys in by_dir.items():
+        with SceneImages(d) as s:
+            w, h = s.image_size()
+            for i in range(0, len(keys), 32):
+                ks = keys[i : i + 32]
+                x = to_tensor([s.image(k) for k in ks], cfg.image_size).to(device)
+                with torch.autocast(device.type, dtype=torch.bfloat16, enabled=amp):
+                    out = forward_detr(model, x, "pixels")
+                for j, k in enumerate(ks):
+                    b, sc, lb = query_predictions(out.logits[j], out.pred_boxes[j], w, h, sig)
+                    gt = s.boxes(k, categories, min_pixels)
+                    records.append(ImageDetections(b, sc, lb, gt.boxes, gt.labels))
+    m, _, _ = mean_average_precision(records, len(categories), 0.5)
+    return 0.0 if math.isnan(m) else round(float(m), 4)
+
+
 def _cfg_dict(cfg: DetrTrainConfig) -> dict[str, Any]:
     import dataclasses
 
     d = dataclasses.asdict(cfg)
     d["eval_splits"] = list(cfg.eval_splits)
+    d["init_from"] = None if cfg.init_from is None else str(cfg.init_from)
     return d
 
 
@@ -363,6 +533,18 @@ def _quiet_transformers() -> Iterator[None]:
             hf_logging.enable_progress_bar()
 
 
+def fast_layout(model: Any) -> Any:
+    """Channels-last convolution weights (in place; returns ``model``). With channels-last
+    inputs, oneDNN's bf16 convolutions and max-pool run about 2x faster on CPU (RT-DETR-R18 at
+    224 px: 24 -> 12 ms a view for inference, docs/perception.md); results are unchanged up to
+    float rounding. Saved files are written contiguous (:func:`save_detr`)."""
+    return model.to(memory_format=torch.channels_last)
+
+
+def _pixels(x: Tensor) -> Tensor:
+    return x.contiguous(memory_format=torch.channels_last)
+
+
 def save_detr(model: Any, out_dir: Path, provenance: dict[str, Any]) -> None:
     """Write ``config.json`` + ``model.safetensors`` (save_pretrained) and ``provenance.json``.
 
@@ -371,8 +553,10 @@ def save_detr(model: Any, out_dir: Path, provenance: dict[str, Any]) -> None:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / PROVENANCE_FILE).unlink(missing_ok=True)
+    model.to(memory_format=torch.contiguous_format)  # safetensors stores contiguous tensors
     with _quiet_transformers():
         model.save_pretrained(out_dir)
+    fast_layout(model)
     from cogrnav.offline.io import write_json_atomic
 
     write_json_atomic(out_dir / PROVENANCE_FILE, provenance, indent=1)
@@ -380,7 +564,7 @@ def save_detr(model: Any, out_dir: Path, provenance: dict[str, Any]) -> None:
 
 def load_detr(weights_dir: Path, device: torch.device) -> tuple[Any, dict[str, Any]]:
     """(model in eval mode, provenance) from a folder written by :func:`save_detr` (local only)."""
-    from transformers import DetrForObjectDetection
+    from transformers import AutoModelForObjectDetection
 
     weights_dir = Path(weights_dir)
     prov_path = weights_dir / PROVENANCE_FILE
@@ -389,8 +573,8 @@ def load_detr(weights_dir: Path, device: torch.device) -> tuple[Any, dict[str, A
             f"{prov_path}: missing; train the detector first (`cogrnav detector train --data ROOT`)"
         )
     with _quiet_transformers():
-        model: Any = DetrForObjectDetection.from_pretrained(weights_dir, local_files_only=True)
-    return model.to(device).eval(), json.loads(prov_path.read_text())
+        model: Any = AutoModelForObjectDetection.from_pretrained(weights_dir, local_files_only=True)
+    return fast_layout(model.to(device)).eval(), json.loads(prov_path.read_text())
 
 
 @torch.no_grad()
@@ -401,6 +585,7 @@ def scene_outputs(
     image_size: int,
     device: torch.device,
     batch_size: int = 32,
+    bf16: bool = False,
 ) -> Iterator[tuple[list[str], Any]]:
     """Run the detector over every view of one scene in batches: yields ``(keys, output)``.
 
@@ -415,7 +600,13 @@ def scene_outputs(
                 x = torch.from_numpy(maps.maps(keys)).to(device)
             else:
                 x = to_tensor([scene.image(k) for k in keys], image_size).to(device)
-            yield keys, forward_detr(model, x, inputs)
+            with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16):
+                out = forward_detr(model, x, inputs)
+            # Outputs leave in float32 so exports do not depend on where autocast ran.
+            for name in ("logits", "pred_boxes", "last_hidden_state"):
+                if getattr(out, name, None) is not None:
+                    out[name] = out[name].float()
+            yield keys, out
     finally:
         if maps is not None:
             maps.close()
@@ -429,14 +620,20 @@ def _cxcywh_to_xyxy_pixels(b: Tensor, width: int, height: int) -> Tensor:
 
 
 def export_rows(
-    logits: Tensor, boxes: Tensor, hidden: Tensor, width: int, height: int, threshold: float
+    logits: Tensor,
+    boxes: Tensor,
+    hidden: Tensor,
+    width: int,
+    height: int,
+    threshold: float,
+    sigmoid: bool = False,
 ) -> dict[str, np.ndarray]:
     """One image's 22cls rows: best query per class with probability >= ``threshold``.
 
-    logits (Q, C+1), boxes (Q, 4) cxcywh in [0,1], hidden (Q, 256) -> features (K,256) f16,
+    logits (Q, C+1) softmax, or (Q, C) with ``sigmoid`` (:func:`uses_sigmoid`), boxes (Q, 4) cxcywh in [0,1], hidden (Q, 256) -> features (K,256) f16,
     scores (K,) f32, labels (K,) i64, bboxes (K,4) f32 xyxy pixels; rows in class order.
     """
-    probs = logits.float().softmax(-1)[:, :-1]  # (Q, C): drop the no-object column
+    probs = class_probs(logits, sigmoid)  # (Q, C)
     best_q = probs.argmax(0)  # (C,)
     best_p = probs.gather(0, best_q[None]).squeeze(0)  # (C,)
     keep = torch.nonzero(best_p >= threshold).flatten()
@@ -450,13 +647,23 @@ def export_rows(
 
 
 def query_predictions(
-    logits: Tensor, boxes: Tensor, width: int, height: int
+    logits: Tensor, boxes: Tensor, width: int, height: int, sigmoid: bool = False, top_k: int = 100
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """DETR's standard per-query decoding for evaluation: (boxes xyxy px, score, label) per query,
-    label = the most probable real class, score = its probability."""
-    probs = logits.float().softmax(-1)[:, :-1]
-    scores, labels = probs.max(-1)
+    """Each family's standard decoding for evaluation: (boxes xyxy px, score, label).
+
+    DETR (softmax): one prediction per query, label = its most probable real class. Sigmoid
+    models (RT-DETR, as their post-processing does): the ``top_k`` (query, class) pairs by score,
+    so one query may predict two classes.
+    """
     xyxy = _cxcywh_to_xyxy_pixels(boxes, width, height)
+    if sigmoid:
+        probs = class_probs(logits, True)  # (Q, C)
+        flat = probs.flatten()
+        scores, idx = flat.topk(min(top_k, flat.numel()))
+        q, labels = idx // probs.shape[1], idx % probs.shape[1]
+        return xyxy[q].cpu().numpy(), scores.cpu().numpy(), labels.cpu().numpy()
+    probs = class_probs(logits, False)
+    scores, labels = probs.max(-1)
     return xyxy.cpu().numpy(), scores.cpu().numpy(), labels.cpu().numpy()
 
 
@@ -469,18 +676,21 @@ def evaluate_detr(
     device: torch.device,
     batch_size: int = 32,
     inputs: str = "pixels",
+    bf16: bool = False,
 ) -> dict[str, Any]:
     """mAP@0.5 (per category and mean over categories with gt) on every view of ``scene_dirs``.
 
-    ``inputs``: what the detector reads (:func:`inputs_of` of its provenance)."""
+    ``inputs``: what the detector reads (:func:`inputs_of` of its provenance); ``bf16``: autocast
+    (where supported)."""
     t0 = time.perf_counter()
     records: list[ImageDetections] = []
+    sig = uses_sigmoid(model)
     for d in scene_dirs:
         with SceneImages(d) as s:
             w, h = s.image_size()
-            for keys, out in scene_outputs(model, s, inputs, image_size, device, batch_size):
+            for keys, out in scene_outputs(model, s, inputs, image_size, device, batch_size, bf16):
                 for j, k in enumerate(keys):
-                    b, sc, lb = query_predictions(out.logits[j], out.pred_boxes[j], w, h)
+                    b, sc, lb = query_predictions(out.logits[j], out.pred_boxes[j], w, h, sig)
                     gt = s.boxes(k, categories, min_pixels)
                     records.append(ImageDetections(b, sc, lb, gt.boxes, gt.labels))
     m, ap, n_gt = mean_average_precision(records, len(categories), 0.5)
@@ -504,7 +714,8 @@ DETR_WEIGHTS = "weights/detr"
 def _request(cfg: PerceptionConfig, train: list[str], meta: dict[str, Any]) -> dict[str, Any]:
     """What determines trained DETR weights (they are reused only if all of it matches)."""
     d = _cfg_dict(cfg.detr)
-    for k in ("score_threshold", "eval_splits", "log_every"):  # export/eval-only settings
+    # Export-, eval- and logging-only settings do not change the weights.
+    for k in ("score_threshold", "eval_splits", "log_every", "curve_every", "curve_views"):
         d.pop(k)
     return {"scenes": train, "categories": list(meta["categories"]), "config": d, "seed": cfg.seed}
 
@@ -541,9 +752,11 @@ def train_or_reuse(
             f"detr: training on {len(train)} training scenes for {cfg.detr.steps} steps "
             f"({cfg.detr.image_size}px, batch {cfg.detr.batch_size}, {device})"
         )
+    val = split_scenes(meta, "val", scene_names)
     model, prov = train_detr(
-        [root / s for s in train], categories, min_px, cfg.detr, device, cfg.seed, backbone_sd, log
-    )
+        [root / s for s in train], categories, min_px, cfg.detr, device, cfg.seed, backbone_sd, log,
+        curve_dirs=[root / s for s in val],
+    )  # fmt: skip
     prov["request"] = request
     prov["eval"] = {}
     for split in cfg.detr.eval_splits:
@@ -552,7 +765,7 @@ def train_or_reuse(
             continue
         res = evaluate_detr(
             model, [root / s for s in scenes], categories, min_px, cfg.detr.image_size, device,
-            cfg.batch_size, cfg.detr.inputs,
+            cfg.batch_size, cfg.detr.inputs, bool(prov["train_bf16"]),
         )  # fmt: skip
         prov["eval"][split] = res
         if log is not None:

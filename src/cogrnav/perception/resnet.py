@@ -17,13 +17,22 @@ from __future__ import annotations
 import hashlib
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import torch
 from torch import Tensor, nn
 
-from cogrnav.perception.data import SceneImages, to_tensor
+from cogrnav.perception.data import GtBoxes, SceneImages, to_tensor
+
+PretrainTask = Literal["presence", "presence+grid"]
+PRETRAIN_TASKS: tuple[str, ...] = ("presence", "presence+grid")
+TASK_DESCRIPTIONS = {
+    "presence": "multi-label category presence (BCE) from gt_boxes.json",
+    "presence+grid": "multi-label category presence (BCE) + per-cell category occupancy of the "
+    "layer4 grid (1x1-conv head, BCE) from gt_boxes.json",
+}
+"""The provenance's ``task`` text per ``PerceptionConfig.pretrain_task``."""
 
 FEATURE_SIZE = 224
 """Input size for the stored feature maps: 224 x 224 -> (512, 7, 7), as in the lineage."""
@@ -138,6 +147,53 @@ def resnet_from_state_dict(sd: dict[str, Tensor]) -> ResNet18:
     return model
 
 
+_HF_BN_FIELDS = ("weight", "bias", "running_mean", "running_var")
+_HF_LAYER = {
+    ("layer", "0", "convolution"): "conv1",
+    ("layer", "0", "normalization"): "bn1",
+    ("layer", "1", "convolution"): "conv2",
+    ("layer", "1", "normalization"): "bn2",
+    ("shortcut", "convolution"): "downsample.0",
+    ("shortcut", "normalization"): "downsample.1",
+}
+
+
+def hf_backbone_to_resnet(sd: dict[str, Tensor]) -> dict[str, Tensor]:
+    """Rename a transformers ResNet backbone state dict to torchvision's ResNet-18 names.
+
+    The inverse of :func:`cogrnav.perception.detr.resnet_to_hf_backbone`: keys as in
+    ``model.model.backbone.state_dict()`` of a transformers DETR / RT-DETR (``model.embedder...``,
+    ``model.encoder.stages...``; the leading ``model.`` may be absent), so a trained detector's
+    fine-tuned backbone can be loaded into :class:`ResNet18`. embedder -> conv1/bn1;
+    ``stages.{s}.layers.{b}.layer.0`` -> ``layer{s+1}.{b}.conv1/bn1``, ``layer.1`` -> conv2/bn2,
+    ``shortcut`` -> ``downsample.0/1``. BN step counters are dropped; there is no ``fc`` in the
+    result. Any other key raises KeyError.
+    """
+    out: dict[str, Tensor] = {}
+    for k, v in sd.items():
+        parts = k.split(".")
+        if parts[0] == "model":
+            parts = parts[1:]
+        if parts[-1] == "num_batches_tracked":
+            continue
+        field = parts[-1]
+        if parts[:2] == ["embedder", "embedder"] and len(parts) == 4:
+            if parts[2] == "convolution" and field == "weight":
+                out["conv1.weight"] = v
+                continue
+            if parts[2] == "normalization" and field in _HF_BN_FIELDS:
+                out[f"bn1.{field}"] = v
+                continue
+        elif parts[:2] == ["encoder", "stages"] and len(parts) >= 7 and parts[3] == "layers":
+            s, b = int(parts[2]) + 1, int(parts[4])
+            target = _HF_LAYER.get(tuple(parts[5:-1]))
+            if target is not None:
+                out[f"layer{s}.{b}.{target}.{field}"] = v
+                continue
+        raise KeyError(f"unexpected transformers ResNet backbone key {k!r}")
+    return out
+
+
 def _presence_targets(
     scenes: list[SceneImages], categories: list[str], min_pixels: int
 ) -> list[tuple[int, str, np.ndarray]]:
@@ -151,6 +207,38 @@ def _presence_targets(
     return items
 
 
+def layer4_grid_size(image_size: int) -> int:
+    """Side of ResNet-18's layer4 map for a square input: five stride-2 stages (224 -> 7, 96 -> 3)."""
+    g = image_size
+    for _ in range(5):
+        g = (g + 1) // 2
+    return g
+
+
+def grid_targets(gt: GtBoxes, num_classes: int, width: int, height: int, grid: int) -> np.ndarray:
+    """(C, G, G) bool: cell (i, j) is positive for class c if a box of c overlaps that cell.
+
+    The image (``width`` x ``height``, boxes xyxy with x1/y1 exclusive) is resized to the square
+    network input, so cell j spans ``[j, j + 1) * width / G`` in stored-image pixels: the boxes
+    scaled to the input size and the G x G layer4 grid laid over it.
+    """
+    y = np.zeros((num_classes, grid, grid), dtype=bool)
+    for c, (x0, y0, x1, y1) in zip(gt.labels, gt.boxes, strict=True):
+        j0 = min(grid - 1, max(0, int(np.floor(x0 * grid / width))))
+        j1 = min(grid - 1, max(0, int(np.ceil(x1 * grid / width)) - 1))
+        i0 = min(grid - 1, max(0, int(np.floor(y0 * grid / height))))
+        i1 = min(grid - 1, max(0, int(np.ceil(y1 * grid / height)) - 1))
+        if j1 >= j0 and i1 >= i0:
+            y[int(c), i0 : i1 + 1, j0 : j1 + 1] = True
+    return y
+
+
+def _pos_weight(freq: np.ndarray, device: torch.device) -> Tensor:
+    """(1 - f) / f clipped to [1, 20]: the positive weighting of the presence (and grid) BCE."""
+    w = np.clip((1 - freq) / np.maximum(freq, 1e-3), 1.0, 20.0).astype(np.float32)
+    return torch.from_numpy(w).to(device)
+
+
 def pretrain_resnet(
     scene_dirs: list[Path],
     categories: list[str],
@@ -162,14 +250,23 @@ def pretrain_resnet(
     seed: int,
     device: torch.device,
     log: Any = None,
+    task: str = "presence",
 ) -> tuple[ResNet18, dict[str, Any]]:
     """Self-pretrain ResNet-18 on multi-label category presence in the given (training) scenes.
 
     Each step samples ``batch_size`` views uniformly (seeded), targets = which categories have a
     gt box of >= ``min_pixels`` pixels, loss = BCE-with-logits over the C outputs of ``fc``.
+    ``task = "presence+grid"`` adds a denser target: a 1x1 conv on layer4 predicts, per cell of
+    the layer4 grid (G = 3 at 96 px, 7 at 224 px), which categories have a box of >= ``min_pixels``
+    pixels overlapping that cell (:func:`grid_targets`); loss = presence BCE + grid BCE (mean over
+    cells, positives weighted like the presence BCE). The grid head is discarded afterwards, so the
+    returned model (and its state dict) has torchvision's layout either way.
     Deterministic for a given seed on a given machine/thread count. Returns the model (eval mode,
-    ``fc`` of width C) and a provenance dict (data, steps, seed, loss curve).
+    ``fc`` of width C) and a provenance dict (data, task, steps, seed, loss curve).
     """
+    if task not in PRETRAIN_TASKS:
+        raise ValueError(f"pretrain_task must be one of {PRETRAIN_TASKS}, not {task!r}")
+    use_grid = task == "presence+grid"
     if steps < 1:
         raise ValueError(
             "pretrain_steps must be >= 1 when no resnet_weights file is given "
@@ -190,24 +287,60 @@ def pretrain_resnet(
         if not items:
             raise ValueError(f"no views found in training scenes {[d.name for d in scene_dirs]}")
         model = ResNet18(num_classes=len(categories)).to(device)
-        opt = torch.optim.Adam(model.parameters(), lr=lr, foreach=True)
+        params = list(model.parameters())
+        grid = layer4_grid_size(image_size)
+        grids: np.ndarray | None = None
+        head: nn.Conv2d | None = None
+        if use_grid:
+            # Created after the backbone, so "presence" draws the same initial weights as before.
+            head = nn.Conv2d(512, len(categories), 1).to(device)
+            params += list(head.parameters())
+            grids = np.stack(
+                [
+                    grid_targets(
+                        scenes[si].boxes(key, categories, min_pixels),
+                        len(categories),
+                        *scenes[si].image_size(),
+                        grid,
+                    )
+                    for si, key, _ in items
+                ]
+            )  # (N, C, G, G) bool
+        opt = torch.optim.Adam(params, lr=lr, foreach=True)
         # Positive weighting: most categories are absent from most views; without it the net
         # learns "nothing is there" first and the backbone barely moves in a short schedule.
         freq = np.stack([y for _, _, y in items]).mean(0)
-        pos_weight = torch.from_numpy(
-            np.clip((1 - freq) / np.maximum(freq, 1e-3), 1.0, 20.0).astype(np.float32)
-        ).to(device)
-        loss_fn = nn.BCEWithLogitsLoss(pos_weight=pos_weight)
+        loss_fn = nn.BCEWithLogitsLoss(pos_weight=_pos_weight(freq, device))
+        grid_loss_fn: nn.BCEWithLogitsLoss | None = None
+        if grids is not None:
+            cell_freq = grids.mean(axis=(0, 2, 3))
+            grid_loss_fn = nn.BCEWithLogitsLoss(
+                pos_weight=_pos_weight(cell_freq, device).view(-1, 1, 1)
+            )
         curve: list[float] = []
+        parts: dict[str, list[float]] = {"presence": [], "grid": []}
         model.train()
         for step in range(steps):
             idx = rng.integers(0, len(items), size=batch_size)
             imgs = [scenes[items[i][0]].image(items[i][1]) for i in idx]
-            if rng.random() < 0.5:  # flip the whole batch: presence labels are flip-invariant
+            flip = rng.random() < 0.5
+            if flip:  # flip the whole batch: presence labels are flip-invariant
                 imgs = [np.ascontiguousarray(im[:, ::-1]) for im in imgs]
             x = to_tensor(imgs, image_size).to(device)
             y = torch.from_numpy(np.stack([items[i][2] for i in idx])).to(device)
-            loss = loss_fn(model(x), y)
+            if head is None or grids is None or grid_loss_fn is None:
+                loss = loss_fn(model(x), y)
+            else:
+                c4 = model.features(x)[1]
+                lp = loss_fn(model.fc(torch.flatten(model.avgpool(c4), 1)), y)
+                g = grids[idx]
+                if flip:  # uniform cells: a flipped image's cell j is the original's G-1-j
+                    g = g[..., ::-1]
+                yg = torch.from_numpy(np.ascontiguousarray(g, dtype=np.float32)).to(device)
+                lg = grid_loss_fn(head(c4), yg)
+                loss = lp + lg
+                parts["presence"].append(float(lp.detach()))
+                parts["grid"].append(float(lg.detach()))
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -221,7 +354,8 @@ def pretrain_resnet(
     every = max(1, len(curve) // 50)
     prov = {
         "source": "self-pretrained",
-        "task": "multi-label category presence (BCE) from gt_boxes.json",
+        "task": TASK_DESCRIPTIONS[task],
+        "pretrain_task": task,
         "scenes": [d.name for d in scene_dirs],
         "views": len(items),
         "categories": list(categories),
@@ -237,6 +371,10 @@ def pretrain_resnet(
         "loss_curve": [round(v, 5) for v in curve[::every]],
         "seconds": round(time.perf_counter() - t0, 2),
     }
+    if use_grid:
+        prov["grid_size"] = grid
+        prov["loss_presence_last10"] = float(np.mean(parts["presence"][-10:]))
+        prov["loss_grid_last10"] = float(np.mean(parts["grid"][-10:]))
     return model, prov
 
 

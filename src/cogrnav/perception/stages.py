@@ -135,7 +135,7 @@ class ResNetStage(_CachedModels):
     def _request(self, train: list[str], meta: dict[str, Any]) -> dict[str, Any]:
         """What determines the self-pretrained weights (reused only if all of it matches)."""
         c = self.cfg
-        return {
+        request: dict[str, Any] = {
             "scenes": train,
             "categories": list(meta["categories"]),
             "steps": c.pretrain_steps,
@@ -144,6 +144,11 @@ class ResNetStage(_CachedModels):
             "image_size": c.pretrain_image_size,
             "seed": c.seed,
         }
+        # Only a non-default task is written, so weights baked before the field existed (always
+        # "presence") are still reused; any change of task still changes the request.
+        if c.pretrain_task != "presence":
+            request["pretrain_task"] = c.pretrain_task
+        return request
 
     def prepare(self, root: Path, meta: dict[str, Any], scene_names: list[str]) -> dict[str, Any]:
         """Load the user's weights or self-pretrain on the TRAIN scenes; save ROOT/weights/resnet18.pt."""
@@ -182,6 +187,7 @@ class ResNetStage(_CachedModels):
                 self.cfg.seed,
                 device,
                 log=_log,
+                task=self.cfg.pretrain_task,
             )
             prov["request"] = request
             _save_state_dict(model.cpu().state_dict(), pt)
@@ -283,6 +289,7 @@ class DetectionStage(_CachedModels):
                 entry["detr"], prov = load_detr(root / DETR_WEIGHTS, device)
                 entry["image_size"] = int(prov["config"]["image_size"])
                 entry["inputs"] = inputs_of(prov)
+                entry["bf16"] = bool(prov.get("train_bf16", False))
             self._cache[key] = entry
         return self._cache[key]  # type: ignore[no-any-return]
 
@@ -315,7 +322,7 @@ def write_detections(
 
     ``models`` holds ``resnet`` (oracle) or ``detr`` + ``image_size`` (DETR).
     """
-    from cogrnav.perception.detr import export_rows, scene_outputs
+    from cogrnav.perception.detr import export_rows, scene_outputs, uses_sigmoid
 
     t0 = time.perf_counter() if t0 is None else t0
     apply_threads(cfg.torch_threads)
@@ -351,9 +358,11 @@ def write_detections(
                     )  # c3: (B, 256, 14, 14)
                 return
             w, h = s.image_size()
+            sig = uses_sigmoid(models["detr"])
             for keys, out in scene_outputs(
-                models["detr"], s, models.get("inputs", "pixels"), models["image_size"], device, bs
-            ):
+                models["detr"], s, models.get("inputs", "pixels"), models["image_size"], device, bs,
+                bool(models.get("bf16", False)),
+            ):  # fmt: skip
                 yield (
                     keys,
                     [
@@ -364,6 +373,7 @@ def write_detections(
                             w,
                             h,
                             cfg.detr.score_threshold,
+                            sig,
                         )
                         for j in range(len(keys))
                     ],

@@ -41,6 +41,23 @@ def detector_of(data: Path | str) -> str:
     return str(det) if det else "unknown"
 
 
+def detector_label(data: Path | str) -> str:
+    """:func:`detector_of`, and for a trained detector its family and held-out mAP, so a
+    footnote says how good the detections were: e.g. ``learned rt_detr (test mAP@0.5 0.215)``."""
+    det = detector_of(data)
+    if det != "detr":
+        return det
+    try:
+        st = json.loads((Path(data) / "dataset.json").read_text())["stages"]["detr"]
+    except (OSError, KeyError, TypeError, json.JSONDecodeError):
+        return det
+    arch = st.get("arch") or "detr"
+    ev = st.get("eval") or {}
+    m = (ev.get("test") or ev.get("val") or {}).get("mAP@0.5")
+    split = "test" if ev.get("test") else "val"
+    return f"learned {arch}" + (f" ({split} mAP@0.5 {m})" if m is not None else "")
+
+
 def prior_aid(provenance: Mapping[str, Any] | None) -> str:
     """The prior's label, keeping its "WEAK STAND-IN" marker; ``none`` without a prior."""
     p = dict(provenance or {})
@@ -74,7 +91,7 @@ def run_aids(
         "imitation_coef": float(cfg.imitation_coef),
         "imitation_frames": int(cfg.imitation_frames),
         "oracle_detections": detector_of(cfg.data) == "oracle",
-        "detector": detector_of(cfg.data),
+        "detector": detector_label(cfg.data),
         "prior": prior_aid(prior),
         "glove": glove_aid(model_build),
         "lr": float(cfg.lr),

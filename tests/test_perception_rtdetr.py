@@ -191,11 +191,19 @@ def test_detector_cli_arch_flag(baked, tmp_path: Path) -> None:
 def test_run_detector_flag_reaches_the_bake(
     monkeypatch: pytest.MonkeyPatch, tmp_path: Path
 ) -> None:
-    """`cogrnav run --preset quick --detector detr` (the README's switch to the learned
-    detector) bakes with ``detector="detr"``; without the flag the preset's oracle stays."""
+    """The README's switch to the learned detector, run as printed (up to the bake, which is
+    replaced: the real quick bake with RT-DETR training takes most of an hour), bakes with
+    ``detector="detr"``; without the flag the preset's oracle stays."""
+    import shlex
+
     import cogrnav.sources.bake as bake_mod
     from cogrnav.cli import main as cogrnav_main
 
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    lines = [ln for ln in readme.splitlines() if "cogrnav run" in ln and "--detector detr" in ln]
+    assert len(lines) == 1, lines
+    words = shlex.split(lines[0])
+    assert words[0].endswith("cogrnav") and words[1] == "run"
     seen: list[Any] = []
 
     class Stop(Exception):
@@ -206,10 +214,13 @@ def test_run_detector_flag_reaches_the_bake(
         raise Stop
 
     monkeypatch.setattr(bake_mod, "bake", fake_bake)
-    for extra, want in (([], None), (["--detector", "detr"], "detr")):
-        with pytest.raises(Stop):
-            cogrnav_main(["run", "--preset", "quick", "--out", str(tmp_path / "q"), *extra])
-        assert seen[-1].detector == want
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(Stop):
+        cogrnav_main(words[1:])
+    assert seen[-1].detector == "detr" and seen[-1].preset == "quick"
+    with pytest.raises(Stop):
+        cogrnav_main(["run", "--preset", "quick", "--out", str(tmp_path / "q")])
+    assert seen[-1].detector is None  # the preset's own: oracle
 
 
 def test_footnote_names_the_learned_detector_and_its_held_out_map(tmp_path: Path) -> None:

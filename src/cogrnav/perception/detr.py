@@ -535,9 +535,10 @@ def _quiet_transformers() -> Iterator[None]:
 
 def fast_layout(model: Any) -> Any:
     """Channels-last convolution weights (in place; returns ``model``). With channels-last
-    inputs, oneDNN's bf16 convolutions and max-pool run about 2x faster on CPU (RT-DETR-R18 at
-    224 px: 24 -> 12 ms a view for inference, docs/perception.md); results are unchanged up to
-    float rounding. Saved files are written contiguous (:func:`save_detr`)."""
+    inputs, oneDNN's bf16 convolutions run faster on CPU: ``benchmarks/bench_detector_layout.py``
+    measured the quick RT-DETR's training step 1.13x and its forward 1.35x faster
+    (docs/benchmarks.md); results are unchanged up to float rounding. Saved files are written
+    contiguous (:func:`save_detr`)."""
     return model.to(memory_format=torch.channels_last)
 
 

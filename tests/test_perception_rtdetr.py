@@ -28,13 +28,7 @@ from cogrnav.perception.resnet import ResNet18
 from cogrnav.perception.stages import DETECTION_FILE, DetectionStage, make_stages
 from cogrnav.perception.toy import make_toy_dataset
 
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 SPLITS = {"train": ["FloorPlan1", "FloorPlan2"], "val": ["FloorPlan21"], "test": ["FloorPlan22"]}

@@ -45,8 +45,9 @@ class DetrTrainConfig:
     num_denoising: int = 100
     """``rt_detr``: denoising queries per image (noised gt boxes and labels; 0 = off)."""
     freeze_backbone_bn: bool = True
-    """Replace the backbone's batch norms by frozen ones (DETR's and RT-DETR's default for an
-    ImageNet backbone). False = train them, for a backbone that still has to learn."""
+    """``rt_detr``: replace the backbone's batch norms by frozen ones (RT-DETR's default for an
+    ImageNet backbone). False = train them, for a backbone that still has to learn.
+    transformers' DETR always freezes them."""
     train_bf16: bool = False
     """bfloat16 autocast during training where the device supports it (see
     ``PerceptionConfig.bf16``; about 2x faster on AMX CPUs); weights stay float32."""

@@ -114,19 +114,23 @@ def test_tiny_rt_detr_learns_and_records_its_map_curve(tmp_path: Path) -> None:
         root, {"train": ["FloorPlan1"], "val": ["FloorPlan21"], "test": []}, views_per_scene=4
     )
     meta = json.loads((root / "dataset.json").read_text())
+    # 32 steps at lr 1e-3: the loss ratio (last 4 / first 4) was 0.63-0.75 over seeds 0-3 at
+    # 1 and 2 threads;
+    # 16 steps at 5e-4 (0.89-0.91) sat too close to the threshold.
     cfg = dataclasses.replace(
-        rt_cfg().detr, steps=16, curve_every=8, curve_views=3, lr=5e-4, warmup_steps=0
-    )
+        rt_cfg().detr, steps=32, curve_every=16, curve_views=3, lr=1e-3, lr_backbone=1e-3,
+        warmup_steps=0,
+    )  # fmt: skip
     _, prov = train_detr(
         [root / "FloorPlan1"], meta["categories"], 1, cfg, torch.device("cpu"), 0, None,
         curve_dirs=[root / "FloorPlan21"],
     )  # fmt: skip
     losses = [r["loss"] for r in prov["loss_curve"]]
-    assert len(losses) == 16 and all(np.isfinite(losses))
-    assert np.mean(losses[-4:]) < 0.9 * np.mean(losses[:4])
+    assert len(losses) == 32 and all(np.isfinite(losses))
+    assert np.mean(losses[-4:]) < 0.85 * np.mean(losses[:4])
     assert {"loss_vfl", "loss_bbox", "loss_giou"} <= set(prov["loss_curve"][0])
     assert prov["arch"] == "rt_detr" and "RTDetrForObjectDetection" in prov["implementation"]
-    assert [c["step"] for c in prov["map_curve"]] == [8, 16]
+    assert [c["step"] for c in prov["map_curve"]] == [16, 32]
     assert all(0.0 <= c["mAP@0.5"] <= 1.0 for c in prov["map_curve"])
 
 

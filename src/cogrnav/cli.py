@@ -34,6 +34,7 @@ VERBS: dict[str, tuple[str, str]] = {
     "report": ("cogrnav.evaluate.report:main", "tables I-IV, learning curves, trajectories"),
     "show": ("cogrnav.evaluate.show:main", "pictures: top-down map, first-person strip"),
     "run": ("cogrnav.pipeline:main", "the whole pipeline on a preset (the main job)"),
+    "study": ("cogrnav.study:main", "the commonsense study: world diagnostics, ..."),
     "deploy": (
         "cogrnav.deploy.cli:main",
         "online agent: continuous closed-loop sim (gap table), ROS 2 bags",

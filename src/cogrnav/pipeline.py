@@ -30,6 +30,8 @@ if TYPE_CHECKING:
     from cogrnav.train.config import TrainConfig
 
 log = logging.getLogger(__name__)
+EXTRA_PRIORS = ("embedding", "scenes", "uniform", "shuffled")
+SHUFFLE_SEED = 0  # seed of the shuffled prior's row derangement
 
 
 @dataclass
@@ -49,7 +51,10 @@ class RunConfig:
     prior_file: Path | None = None
     """Use this prior file instead of building one (e.g. a GPT-4o mini prior)."""
     extra_priors: list[str] = field(default_factory=list)
-    """More prior sources (embedding/scenes/uniform) to train cogr_tvd+PR with, for Table III."""
+    """More prior sources (embedding/scenes/uniform/shuffled) to train cogr_tvd+PR with, for
+    Table III. shuffled = the main prior (--prior's, or --prior-file) with its rows permuted
+    across targets (seed 0; same values, wrong relations; an ablation beyond the paper), rebuilt
+    whenever that file's content changes; uniform = all zeros."""
     variants: list[str] = field(default_factory=lambda: ["baseline", "cogr", "cogr_tvd", "pr"])
     """What to train: model variants and `pr` (gal_tvd teacher + cogr_tvd student)."""
     seeds: list[int] = field(default_factory=lambda: [0])
@@ -88,6 +93,11 @@ class RunConfig:
             raise UsageError("--seeds needs at least one seed, e.g. --seeds 0 1")
         for s in self.seeds:
             check_range("--seeds", s, low=0)
+        bad_priors = [p for p in self.extra_priors if p not in EXTRA_PRIORS]
+        if bad_priors:
+            raise UsageError(
+                f"--extra-priors {' '.join(bad_priors)}: choose from {' '.join(EXTRA_PRIORS)}"
+            )
         from cogrnav.models.config import VARIANTS
 
         known = (*VARIANTS, "pr")
@@ -102,37 +112,60 @@ def _say(msg: str) -> None:
     log.info(f"== {msg} ==")
 
 
-def build_prior(source: str, family: str, out: Path, data: Path, quiet: bool = False) -> Path:
+def build_prior(
+    source: str,
+    family: str,
+    out: Path,
+    data: Path,
+    quiet: bool = False,
+    base: Path | None = None,
+) -> Path:
     """Build (or reuse) the prior file of one source.
 
+    ``shuffled`` permutes the rows of the prior file ``base`` (the run's main prior) across
+    targets (:func:`cogrnav.commonsense.prior.shuffled_prior`, seed :data:`SHUFFLE_SEED`).
+
     An existing file is reused only while what built it is unchanged (``PRIOR.inputs.json``:
-    source, family and, for ``scenes``, the dataset); otherwise it is rebuilt, with a line
-    saying why. A file from before these records existed is reused for ``embedding`` /
-    ``uniform`` (its name states all they depend on) and rebuilt for ``scenes``."""
+    source, family and, for ``scenes``, the dataset; for ``shuffled``, the sha256 of ``base``'s
+    content and the seed); otherwise it is rebuilt, with a line saying why. A file from before
+    these records existed is reused for ``embedding`` / ``uniform`` (its name states all they
+    depend on) and rebuilt for ``scenes`` and ``shuffled``."""
     from cogrnav.commonsense.cli import main as commonsense
-    from cogrnav.fingerprint import dataset_id, differences, read_inputs
+    from cogrnav.fingerprint import dataset_id, differences, file_sha256, read_inputs
     from cogrnav.offline.io import write_json_atomic
 
     path = out / f"{source}_{family}.json"
     side = prior_inputs_path(path)
-    want = {
+    want: dict[str, object] = {
         "source": source,
         "family": family,
         "data": dataset_id(data) if source == "scenes" else None,
     }
+    if source == "shuffled":
+        if base is None or not Path(base).is_file():
+            raise SystemExit(
+                f"cogrnav run: the shuffled prior needs the main prior file to shuffle ({base})"
+            )
+        want.update(base_sha256=file_sha256(base), shuffle_seed=SHUFFLE_SEED)
     if path.exists():
         have = read_inputs(side)
-        if have == want or (have is None and source != "scenes"):
+        if have == want or (have is None and source not in ("scenes", "shuffled")):
             if have is None:
                 write_json_atomic(side, want, indent=1)
             return path
-        why = "no record of its dataset" if have is None else "; ".join(differences(have, want))
+        why = (
+            f"no record of its {'base prior' if source == 'shuffled' else 'dataset'}"
+            if have is None
+            else "; ".join(differences(have, want))
+        )
         log.warning(f"cogrnav run: rebuilding {path} ({why})")
         side.unlink(missing_ok=True)
     args = ["build", "--source", source, "--family", family, "--out", str(path)]
     args += ["--heatmap", str(path.with_suffix(".png"))]
     if source == "scenes":
         args += ["--data", str(data), "--scenes-allow-unseen"]
+    if source == "shuffled":
+        args += ["--base", str(base), "--shuffle-seed", str(SHUFFLE_SEED)]
     if quiet:
         args.append("--quiet")
     rc = commonsense(args)
@@ -238,9 +271,11 @@ def run(cfg: RunConfig) -> Path:
         priors[cfg.prior_file.stem] = cfg.prior_file
     else:
         priors[cfg.prior] = build_prior(cfg.prior, cfg.family, out / "priors", data, cfg.quiet)
-    for src in cfg.extra_priors:
-        priors[src] = build_prior(src, cfg.family, out / "priors", data, cfg.quiet)
     main_prior = next(iter(priors.values()))
+    for src in cfg.extra_priors:
+        # shuffled: the main prior's rows permuted across targets (Table III-like ablation)
+        base = main_prior if src == "shuffled" else None
+        priors[src] = build_prior(src, cfg.family, out / "priors", data, cfg.quiet, base=base)
 
     _say("3/4 train")
     jobs: list[tuple[str, str, Path, int]] = []  # (name, variant|pr, prior, seed)

@@ -2,6 +2,7 @@
 
 cogrnav commonsense [build] --source {llm,embedding,scenes,uniform} --family {ithor,robothor}
                     --out FILE [--cache FILE] [--llm-base-url URL --llm-model NAME ...]
+cogrnav commonsense [build] --source shuffled --base FILE [--shuffle-seed N] --out FILE
 cogrnav commonsense show FILE [--out PNG]
 cogrnav commonsense compare A B
 
@@ -22,7 +23,14 @@ from typing import Any, Literal
 import tyro
 
 from cogrnav.categories import FAMILIES
-from cogrnav.commonsense.prior import Prior, PriorError, load_prior, save_prior, uniform_prior
+from cogrnav.commonsense.prior import (
+    Prior,
+    PriorError,
+    load_prior,
+    save_prior,
+    shuffled_prior,
+    uniform_prior,
+)
 
 log = logging.getLogger(__name__)
 
@@ -33,13 +41,20 @@ class BuildCfg:
 
     out: Path
     """Prior file to write (JSON, format cogrnav-prior/1)."""
-    source: Literal["llm", "embedding", "scenes", "uniform"] = "embedding"
+    source: Literal["llm", "embedding", "scenes", "uniform", "shuffled"] = "embedding"
     """llm = an OpenAI-compatible endpoint (the paper's method); embedding = offline WEAK STAND-IN
     (all-MiniLM-L6-v2 similarity, not an LLM); scenes = visual co-occurrence of the training
-    scenes (--data); uniform = all zeros (ablation). Left unset with --llm-base-url or
-    --llm-model given, it is llm; another explicit source with LLM options is an error."""
+    scenes (--data); uniform = all zeros (ablation); shuffled = the rows of the prior file --base
+    permuted across targets (ablation beyond the paper: same values, wrong relations). Left unset
+    with --llm-base-url or --llm-model given, it is llm; another explicit source with LLM options
+    is an error."""
     family: Literal["ithor", "robothor"] = "ithor"
-    """Which targets and categories: ithor = 22 x 22, robothor = 12 targets x 22 categories."""
+    """Which targets and categories: ithor = 22 x 22, robothor = 12 targets x 22 categories.
+    Not used by --source shuffled, which keeps the targets and categories of --base."""
+    base: Path | None = None
+    """Prior file whose rows --source shuffled permutes (needed there, unused otherwise)."""
+    shuffle_seed: int = 0
+    """Seed of the row derangement for --source shuffled (numpy default_rng)."""
     cache: Path | None = None
     """LLM query cache (JSON lines; resumable). Default: OUT with suffix .cache.jsonl."""
     llm_base_url: str | None = None
@@ -116,7 +131,23 @@ def _build(cfg: BuildCfg) -> int:
     targets, cats = list(fam.targets), list(fam.categories)
     t0 = time.perf_counter()
     prior: Prior
-    if cfg.source == "uniform":
+    if cfg.base is not None and cfg.source != "shuffled":
+        raise PriorError(f"--base only applies to --source shuffled, not --source {cfg.source}")
+    if cfg.source == "shuffled":
+        if cfg.base is None:
+            raise PriorError(
+                "--source shuffled needs --base FILE (the prior file whose rows it permutes), "
+                "e.g. --base prior_ithor.json"
+            )
+        prior = shuffled_prior(load_prior(cfg.base), cfg.shuffle_seed)
+        targets, cats = prior.targets, prior.categories
+        prior.provenance["base_file"] = str(cfg.base)
+        if prior.provenance["rows_changed"] == 0:
+            log.warning(
+                f"note: every row of {cfg.base} equals the row it was swapped with (an all-zero "
+                "prior?), so the shuffled prior is the same matrix as its base"
+            )
+    elif cfg.source == "uniform":
         prior = uniform_prior(targets, cats)
     elif cfg.source == "embedding":
         from cogrnav.commonsense.embedding import EmbeddingConfig, build_embedding_prior
@@ -164,7 +195,8 @@ def _build(cfg: BuildCfg) -> int:
         prior = build_llm_prior(
             lcfg, targets, cats, str(cache), progress=cfg.progress and not cfg.quiet
         )
-    prior.provenance.setdefault("family", cfg.family)
+    if cfg.source != "shuffled":  # a shuffled prior has its base's family, if recorded
+        prior.provenance.setdefault("family", cfg.family)
     prior.provenance["build_seconds"] = round(time.perf_counter() - t0, 2)
     save_prior(prior, cfg.out)
     log.info(f"wrote {cfg.out}: {len(targets)} targets x {len(cats)} categories; {prior.label}")

@@ -6,7 +6,8 @@ File format ``cogrnav-prior/1`` (JSON, see docs/commonsense.md)::
      "targets":    ["AlarmClock", ...],          # T CamelCase type names, row order
      "categories": ["AlarmClock", ...],          # C CamelCase type names, column order
      "matrix":     [[m_00, ..., m_0C-1], ...],   # (T, C), each in [-1, 1], no NaN
-     "provenance": {"source": "llm" | "embedding" | "scenes" | "uniform", "label": ..., ...}}
+     "provenance": {"source": "llm" | "embedding" | "scenes" | "uniform" | "shuffled",
+                    "label": ..., ...}}
 
 Row ``p`` is the co-occurrence embedding ``m_p`` of target ``p``. Training never queries an LLM: it
 reads this file (``--prior FILE``) and calls :meth:`Prior.aligned` to get the rows/columns in the
@@ -15,6 +16,7 @@ order of its dataset family.
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 import re
@@ -29,7 +31,7 @@ from cogrnav.categories import Family
 from cogrnav.offline.io import write_json_atomic
 
 FORMAT = "cogrnav-prior/1"
-SOURCES = ("llm", "embedding", "scenes", "uniform")
+SOURCES = ("llm", "embedding", "scenes", "uniform", "shuffled")
 _NAME_RE = re.compile(r"^[A-Z][A-Za-z0-9]*$")
 # Values are stored with 6 decimals; allow that much slack before calling a value out of range.
 _RANGE_TOL = 1e-5
@@ -208,5 +210,49 @@ def uniform_prior(targets: list[str], categories: list[str]) -> Prior:
             "stand_in": False,
             "formula": "M = 0",
             "created": datetime.now(UTC).isoformat(timespec="seconds"),
+        },
+    )
+
+
+def shuffled_prior(prior: Prior, seed: int = 0) -> Prior:
+    """``prior`` with its rows permuted across targets: same values, wrong target-object relations.
+
+    An ablation beyond the paper (a Table III-like row): does COGR use *which* objects go with
+    which target, or only the statistics of M's values? Row ``i`` of the result is row
+    ``permutation[i]`` of ``prior``, for a seeded derangement (``numpy.random.default_rng(seed)``
+    permutations drawn until no target keeps its own row), so every target gets another target's
+    co-occurrence embedding. ``targets`` and ``categories`` are unchanged, and so is every column
+    as a multiset of values. Raises :class:`PriorError` for a prior with a single target (no
+    derangement exists).
+    """
+    n = len(prior.targets)
+    if n < 2:
+        raise PriorError(
+            f"prior ({prior.label}) has {n} target(s): shuffling its rows needs at least 2"
+        )
+    rng = np.random.default_rng(seed)
+    perm = rng.permutation(n)
+    while np.any(perm == np.arange(n)):  # a derangement comes up with probability >= 1/3
+        perm = rng.permutation(n)
+    matrix = prior.matrix[perm].copy()
+    base = copy.deepcopy(prior.provenance)
+    changed = int(np.sum(np.any(matrix != prior.matrix, axis=1)))
+    family = {"family": base["family"]} if "family" in base else {}
+    return Prior(
+        prior.targets,
+        prior.categories,
+        matrix,
+        {
+            "source": "shuffled",
+            "label": f"shuffled rows of {prior.label} (seed {seed}; same values, wrong "
+            "target-object relations)",
+            "base": base,
+            "permutation": [int(i) for i in perm],
+            "seed": int(seed),
+            "stand_in": bool(base.get("stand_in", False)),
+            "formula": "M'[i] = M[permutation[i]] (rows deranged across targets)",
+            "rows_changed": changed,
+            "created": datetime.now(UTC).isoformat(timespec="seconds"),
+            **family,
         },
     )

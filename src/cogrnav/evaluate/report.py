@@ -11,7 +11,11 @@ printed line. Every table and figure names the run's training aids (:mod:`cogrna
     cogrnav report runs/ --out report/
     cogrnav report runs/baseline runs/cogr runs/pr --out report/ --trajectories 4
 
-Writes ``OUT/report.md`` (all tables, figure links), ``OUT/table{1,2,3,4}.{md,csv}``,
+report.md and report.json also carry one verdict per paper claim the runs can test (``Claims``:
+test SR ALL of row A minus row B, the 95 % bootstrap interval of that difference paired over the
+shared test episodes, and holds / reversed / not significant; :func:`build_claims`).
+
+Writes ``OUT/report.md`` (all tables, claims, figure links), ``OUT/table{1,2,3,4}.{md,csv}``,
 ``OUT/per_room.md``, ``OUT/report.json``, ``OUT/curves_{family}.png`` and
 ``OUT/trajectories_{family}.png``.
 
@@ -92,6 +96,8 @@ class RunResult:
     test_file: Path | None
     best_checkpoint: str
     aids: dict[str, Any] = field(default_factory=dict)  # run.json "aids" (cogrnav.train.aids)
+    prior_source: str = ""  # provenance "source" of the prior file ("" for none)
+    prior_base: str | None = None  # shuffled prior: the label of the prior it was made from
 
 
 def model_name(variant: str, pr: bool) -> str:
@@ -111,6 +117,13 @@ def prior_label(run_info: dict[str, Any]) -> str:
     if not isinstance(p, dict) or p.get("source") in (None, "none"):
         return "-"
     src = str(p.get("source"))
+    if src == "shuffled":
+        # Rows of another prior permuted across targets: named by that prior (and the seed).
+        base = p.get("base")
+        seed = p.get("seed")
+        return f"shuffled {prior_label({'prior': base}) if isinstance(base, dict) else '?'}" + (
+            f" (seed {seed})" if seed is not None else ""
+        )
     if p.get("model"):
         # An LLM prior is named by its model (Table III); other sources say what they are.
         return str(p["model"]) if src == "llm" else f"{src}: {p['model']}"
@@ -183,6 +196,8 @@ def load_run(run: Path, cfg: ReportConfig) -> RunResult | None:
         )  # fmt: skip
     summary = json.loads(summary_path.read_text())
     pr = bool(info.get("pr", tcfg.teacher is not None))
+    prov = info.get("prior") if isinstance(info.get("prior"), dict) else {}
+    base = prov.get("base") if prov.get("source") == "shuffled" else None
     return RunResult(
         path=run,
         family=str(info.get("family", "?")),
@@ -196,6 +211,8 @@ def load_run(run: Path, cfg: ReportConfig) -> RunResult | None:
         test_file=run / summary["test_file"] if summary.get("test_file") else None,
         best_checkpoint=str(summary.get("best_checkpoint", "")),
         aids=aids_of_run(run),
+        prior_source=str(prov.get("source") or ""),
+        prior_base=prior_label({"prior": base}) if isinstance(base, dict) else None,
     )
 
 
@@ -220,23 +237,53 @@ def metric(summary: dict[str, Any], name: str, subset: str) -> float:
 BOOTSTRAP_DRAWS = 2000
 
 
+def _episode_value(r: dict[str, Any], name: str, subset: str) -> float | None:
+    """One record's ``success`` (sr) or ``spl``; None when it is not in the subset (ALL / L>=5)."""
+    from cogrnav.evaluate.metrics import L5, episode_spl
+
+    if subset == "l5" and int(r["optimal_length"]) < L5:
+        return None
+    if name == "sr":
+        return float(bool(r["success"]))
+    if "spl" in r:
+        return float(r["spl"])
+    return episode_spl(bool(r["success"]), int(r["optimal_length"]), int(r["length"]))
+
+
 def _episode_values(
     records: Sequence[dict[str, Any]], name: str, subset: str
 ) -> dict[str, list[float]]:
     """room type -> per-episode values (``success`` or ``spl``) of the subset (ALL / L>=5)."""
-    from cogrnav.evaluate.metrics import L5, episode_spl
-
     out: dict[str, list[float]] = {}
     for r in records:
-        if subset == "l5" and int(r["optimal_length"]) < L5:
+        v = _episode_value(r, name, subset)
+        if v is not None:
+            out.setdefault(str(r.get("room_type", "?")), []).append(v)
+    return out
+
+
+def _episode_key(r: dict[str, Any]) -> str:
+    """What names an episode of the fixed list: its id, else (scene, target, start)."""
+    if "id" in r:
+        return f"id:{r['id']}"
+    return f"{r.get('scene')}/{r.get('target')}/{r.get('start')}"
+
+
+def _episode_table(
+    records: Sequence[dict[str, Any]], name: str, subset: str
+) -> dict[str, dict[str, float]] | None:
+    """room type -> {episode key -> value}, as :func:`_episode_values` but keyed by episode, for
+    pairing two runs over the same episodes; None when a key repeats (episodes not identifiable)."""
+    out: dict[str, dict[str, float]] = {}
+    for r in records:
+        v = _episode_value(r, name, subset)
+        if v is None:
             continue
-        if name == "sr":
-            v = float(bool(r["success"]))
-        elif "spl" in r:
-            v = float(r["spl"])
-        else:
-            v = episode_spl(bool(r["success"]), int(r["optimal_length"]), int(r["length"]))
-        out.setdefault(str(r.get("room_type", "?")), []).append(v)
+        room = out.setdefault(str(r.get("room_type", "?")), {})
+        key = _episode_key(r)
+        if key in room:
+            return None
+        room[key] = v
     return out
 
 
@@ -256,6 +303,23 @@ def stratified_bootstrap(
     import numpy as np
 
     rng = np.random.default_rng(seed)
+    drawn = _bootstrap_draws(per_seed, draws, rng)
+    if drawn is None or not drawn[1]:
+        return None
+    stat = drawn[0][np.isfinite(drawn[0])]
+    if stat.size == 0:
+        return None
+    lo, hi = np.percentile(stat, [2.5, 97.5])
+    return float(lo), float(hi)
+
+
+def _bootstrap_draws(
+    per_seed: Sequence[dict[str, list[float]] | float], draws: int, rng: Any
+) -> tuple[Any, bool] | None:
+    """The draws of :func:`stratified_bootstrap` (``(draws,)`` array, NaN where no seed drawn
+    has episodes) and whether anything varies; None without seeds."""
+    import numpy as np
+
     k = len(per_seed)
     if k == 0:
         return None
@@ -276,15 +340,127 @@ def stratified_bootstrap(
             varies = varies or n > 1
         else:
             means[:, j] = float(item)
-    if not varies:
-        return None
+    if not varies:  # one seed with at most one episode: every draw is that seed's mean
+        return means[:, 0].copy(), False
     pick = rng.integers(0, k, size=(draws, k))  # resample the seeds
-    stat = np.nanmean(np.take_along_axis(means, pick, axis=1), axis=1)
-    stat = stat[np.isfinite(stat)]
-    if stat.size == 0:
+    return np.nanmean(np.take_along_axis(means, pick, axis=1), axis=1), True
+
+
+@dataclass
+class Difference:
+    """mean(A) - mean(B) of two table rows (in the values' unit) and its 95 % bootstrap interval."""
+
+    mean: float
+    interval: tuple[float, float] | None  # None when nothing can vary
+    paired: bool  # episodes resampled jointly for both rows (same fixed test episode list)
+    episodes: int  # episodes the two rows were paired over (0 when unpaired)
+
+
+EpisodeTable = dict[str, dict[str, float]]  # room type -> {episode key -> value}
+
+
+def paired_difference(
+    a_per_seed: Sequence[EpisodeTable | float],
+    b_per_seed: Sequence[EpisodeTable | float],
+    draws: int = BOOTSTRAP_DRAWS,
+    seed: int = 0,
+    paired: bool = True,
+) -> Difference | None:
+    """mean(A) - mean(B) of two rows scored on the same fixed test episodes, with the 95 %
+    percentile interval of a stratified bootstrap paired over episodes.
+
+    Each item of ``a_per_seed`` / ``b_per_seed`` is one seed (one training run): room type ->
+    {episode key -> value} (:func:`_episode_table`), or the seed's mean when its episodes are not
+    available. A row's mean is the mean over its seeds of each seed's mean over episodes. Each
+    draw resamples the seeds of each row independently (the seeds of different rows are different
+    training runs) and, within each room type, resamples the episode keys once and applies the
+    same resampled keys to every seed of both rows, so episode difficulty that both rows share
+    cancels from the difference. Pairing uses the episodes all seeds of both rows have; with
+    ``paired=False``, or when a seed has no episodes or no episode is shared, each row is
+    resampled on its own as in :func:`stratified_bootstrap`. None when a row has no seeds or no
+    values.
+    """
+    import numpy as np
+
+    if not a_per_seed or not b_per_seed:
         return None
-    lo, hi = np.percentile(stat, [2.5, 97.5])
-    return float(lo), float(hi)
+    rng = np.random.default_rng(seed)
+    items = [*a_per_seed, *b_per_seed]
+    common: dict[str, list[str]] = {}
+    if paired and all(isinstance(x, dict) for x in items):
+        tables = [x for x in items if isinstance(x, dict)]
+        for room in sorted({room for t in tables for room in t}):
+            shared = set.intersection(*(set(t.get(room, {})) for t in tables))
+            if shared:
+                common[room] = sorted(shared)
+    if common:
+        ka, kb = len(a_per_seed), len(b_per_seed)
+        n = sum(len(keys) for keys in common.values())
+        sums = np.zeros((draws, ka + kb))  # (B, seeds of A then B): resampled episode sums
+        point = np.zeros(ka + kb)
+        for room, keys in common.items():
+            vals = np.array([[t[room][k] for k in keys] for t in items if isinstance(t, dict)])
+            m = len(keys)
+            idx = rng.integers(0, m, size=(draws, m))  # one resample of the room's episodes
+            flat = (idx + m * np.arange(draws)[:, None]).ravel()
+            counts = np.bincount(flat, minlength=draws * m).reshape(draws, m)
+            sums += counts @ vals.T  # the same resampled episodes for every seed of A and B
+            point += vals.sum(axis=1)
+        seed_means = sums / n
+        pa = rng.integers(0, ka, size=(draws, ka))  # each row's seeds resampled on their own
+        pb = rng.integers(0, kb, size=(draws, kb))
+        diff = np.take_along_axis(seed_means[:, :ka], pa, axis=1).mean(axis=1) - np.take_along_axis(
+            seed_means[:, ka:], pb, axis=1
+        ).mean(axis=1)
+        point /= n
+        mean = float(point[:ka].mean() - point[ka:].mean())
+        varies = n > 1 or ka > 1 or kb > 1
+        lo, hi = np.percentile(diff, [2.5, 97.5])
+        return Difference(mean, (float(lo), float(hi)) if varies else None, True, n)
+
+    def flat_row(row: Sequence[EpisodeTable | float]) -> list[dict[str, list[float]] | float]:
+        return [
+            {room: list(v.values()) for room, v in x.items()} if isinstance(x, dict) else x
+            for x in row
+        ]
+
+    def seed_mean(x: dict[str, list[float]] | float) -> float:
+        if not isinstance(x, dict):
+            return float(x)
+        vs = [v for g in x.values() for v in g]
+        return sum(vs) / len(vs) if vs else math.nan
+
+    a, b = flat_row(a_per_seed), flat_row(b_per_seed)
+    ma = [v for v in map(seed_mean, a) if v == v]
+    mb = [v for v in map(seed_mean, b) if v == v]
+    if not ma or not mb:
+        return None
+    mean = sum(ma) / len(ma) - sum(mb) / len(mb)
+    da, db = _bootstrap_draws(a, draws, rng), _bootstrap_draws(b, draws, rng)
+    if da is None or db is None or not (da[1] or db[1]):
+        return Difference(mean, None, False, 0)
+    d = da[0] - db[0]
+    d = d[np.isfinite(d)]
+    if d.size == 0:
+        return Difference(mean, None, False, 0)
+    lo, hi = np.percentile(d, [2.5, 97.5])
+    return Difference(mean, (float(lo), float(hi)), False, 0)
+
+
+Verdict = Literal["holds", "reversed", "not significant"]
+
+
+def verdict(diff_mean: float, lo: float | None, hi: float | None) -> Verdict:
+    """A claim "A > B" from the 95 % interval [lo, hi] of mean(A) - mean(B): ``holds`` when the
+    interval lies above 0, ``reversed`` when below 0, otherwise (or without an interval)
+    ``not significant``."""
+    if diff_mean != diff_mean or lo is None or hi is None:
+        return "not significant"
+    if lo > 0:
+        return "holds"
+    if hi < 0:
+        return "reversed"
+    return "not significant"
 
 
 _RECORDS: dict[Path, list[dict[str, Any]]] = {}
@@ -516,6 +692,142 @@ def build_tables(
     return [t1, t2, t3, t4]
 
 
+# The paper's claims that a report tests: (claim, row A's model, row B's model), all on the runs
+# of the main prior (as Tables I and II); Table III's prior claims are added by build_claims.
+CLAIMS = (
+    ("COGR > Baseline (Table I row 2)", "COGR", "Baseline"),
+    ("COGR+TVD > COGR", "COGR+TVD", "COGR"),
+    ("COGR+TVD+PR > COGR+TVD (Table II)", "COGR+TVD+PR", "COGR+TVD"),
+    ("COGR+TVD+PR > GAL+TVD teacher (Table II)", "COGR+TVD+PR", "GAL+TVD"),
+)
+ABLATION_PRIORS = ("shuffled", "uniform", "none")  # prior sources that carry no real relations
+
+
+def _claim_inputs(rows: Sequence[RunResult]) -> list[EpisodeTable | float]:
+    """Per seed: room -> {episode -> 100 * success} of the test records, else the test SR."""
+    out: list[EpisodeTable | float] = []
+    for r in rows:
+        recs = _records(r)
+        tab = _episode_table(recs, "sr", "all") if recs is not None else None
+        if tab:
+            out.append({room: {k: 100.0 * v for k, v in d.items()} for room, d in tab.items()})
+        else:
+            out.append(100.0 * metric(r.test, "sr", "all"))
+    return out
+
+
+def _claim(
+    text: str, family: str, a: Sequence[RunResult], b: Sequence[RunResult]
+) -> dict[str, Any] | None:
+    if not a or not b:
+        return None
+    # Episode ids name episodes of one dataset's fixed list: pair only runs scored on one dataset.
+    same_data = len({Path(r.data).expanduser().resolve() for r in [*a, *b]}) == 1
+    d = paired_difference(_claim_inputs(a), _claim_inputs(b), paired=same_data)
+    if d is None:
+        return None
+    lo, hi = d.interval if d.interval is not None else (None, None)
+
+    def row(rs: Sequence[RunResult]) -> dict[str, Any]:
+        m, _ = mean_ci([100.0 * metric(r.test, "sr", "all") for r in rs])
+        return {"model": rs[0].model, "prior": rs[0].prior, "seeds": len(rs), "sr_all": m}
+
+    return {
+        "claim": text, "family": family, "metric": "sr_all", "a": row(a), "b": row(b),
+        "difference": d.mean, "lo": lo, "hi": hi, "paired": d.paired, "episodes": d.episodes,
+        "verdict": verdict(d.mean, lo, hi),
+    }  # fmt: skip
+
+
+def build_claims(results: Sequence[RunResult], prior: str | None = None) -> list[dict[str, Any]]:
+    """One verdict per paper claim the runs can test, per family, on test SR (ALL).
+
+    Tables I and II's claims (:data:`CLAIMS`) compare the rows of the main prior (``prior``,
+    default :func:`primary_prior`, as :func:`build_tables`); with Table III rows, "real prior >
+    shuffled prior" compares each shuffled prior's COGR+TVD+PR row with that of the prior it was
+    shuffled from (the main prior when that has no row) and "real prior > zero (uniform) prior"
+    the main prior's with the uniform prior's. Each claim is row A minus row B in points with its
+    95 % paired bootstrap interval (:func:`paired_difference`) and :func:`verdict`. A claim one
+    of whose rows has no runs is left out.
+    """
+    all_results = list(results)
+    main_prior = prior if prior is not None else primary_prior(all_results)
+    main = [
+        r for r in all_results if r.variant not in ("cogr", "cogr_tvd") or r.prior == main_prior
+    ]
+    out: list[dict[str, Any]] = []
+    for fam in sorted(
+        {r.family for r in all_results},
+        key=lambda f: (list(FAMILY_TITLES).index(f) if f in FAMILY_TITLES else 99, f),
+    ):
+        for text, ma, mb in CLAIMS:
+            c = _claim(
+                text,
+                fam,
+                [r for r in main if r.family == fam and r.model == ma],
+                [r for r in main if r.family == fam and r.model == mb],
+            )
+            if c is not None:
+                out.append(c)
+        pr = [r for r in all_results if r.family == fam and r.model == "COGR+TVD+PR"]
+        by_prior: dict[str, list[RunResult]] = {}
+        for r in pr:
+            by_prior.setdefault(r.prior, []).append(r)
+        real = by_prior.get(main_prior or "", [])
+        if not real or any(r.prior_source in ABLATION_PRIORS for r in real):
+            continue
+        for label, rs in sorted(by_prior.items()):
+            src = rs[0].prior_source
+            if src == "shuffled":
+                base = rs[0].prior_base
+                a = by_prior.get(base, real) if base and base != label else real
+                what = "real prior > shuffled prior"
+            elif src == "uniform":
+                a, what = real, "real prior > zero (uniform) prior"
+            else:
+                continue
+            if any(r.prior_source in ABLATION_PRIORS for r in a):
+                a = real
+            c = _claim(f"{what} (Table III, COGR+TVD+PR)", fam, a, rs)
+            if c is not None:
+                out.append(c)
+    return out
+
+
+def claims_markdown(claims: Sequence[dict[str, Any]]) -> str:
+    """The report's "Claims" section: one line per claim (difference, interval, verdict)."""
+    lines = ["### Claims (test SR ALL)", ""]
+    if not claims:
+        lines.append(
+            "No paper claim can be tested from these runs (each needs both of its rows, with "
+            "finished runs, in one family)."
+        )
+        return "\n".join(lines) + "\n"
+    lines += [
+        "Row A − row B of the test SR (ALL) in points, its 95 % interval and the verdict: holds "
+        "(interval above 0), reversed (below 0), not significant (contains 0). Interval: "
+        "stratified bootstrap, each row's seeds resampled on their own and, within room types, "
+        "the test episodes resampled once per draw for both rows (paired over the shared fixed "
+        f"episode list; {BOOTSTRAP_DRAWS} draws).",
+        "",
+    ]
+    for c in claims:
+        a, b = c["a"], c["b"]
+        iv = "no interval" if c["lo"] is None else f"[{c['lo']:+.2f}, {c['hi']:+.2f}]"
+        rows = "; ".join(
+            f"{x['model']}"
+            + (f" [{x['prior']}]" if x["prior"] not in ("-", None) else "")
+            + f" {x['sr_all']:.2f}, {x['seeds']} seed(s)"
+            for x in (a, b)
+        )
+        how = f"paired over {c['episodes']} episodes" if c["paired"] else "not paired"
+        lines.append(
+            f"- {FAMILY_TITLES.get(c['family'], c['family'])}: {c['claim']}: "
+            f"{c['difference']:+.2f} points {iv}: **{c['verdict']}** ({rows}; {how})"
+        )
+    return "\n".join(lines) + "\n"
+
+
 def aggregate_summary(summary: dict[str, Any]) -> Cell:
     vals: dict[str, tuple[float, float | None]] = {
         f"{n}_{s}": (100.0 * metric(summary, n, s), None) for n, s in METRICS
@@ -633,6 +945,8 @@ def write_report(cfg: ReportConfig) -> dict[str, Any]:
         (out / f"{t.key}.md").write_text(t.markdown())
         (out / f"{t.key}.csv").write_text(t.csv())
         md.append(t.markdown())
+    claims = build_claims(results, cfg.prior)
+    md.append(claims_markdown(claims))
     per_room = per_room_markdown(results)
     (out / "per_room.md").write_text(per_room)
     md.append(per_room)
@@ -679,6 +993,7 @@ def write_report(cfg: ReportConfig) -> dict[str, Any]:
         ],
         "left_out": [{"path": str(p), "reason": w} for p, w in left_out],
         "ci": cfg.ci,
+        "claims": claims,
         "random": random,
         "figures": figs,
     }  # fmt: skip

@@ -142,9 +142,10 @@ def run(
     name = f"{variant}{pr}{prior}{seed}".replace(" ", "_").replace(":", "")
     path = write_records(tmp / f"{name}.jsonl", recs)
     cs = variant.startswith("cogr")
+    # Like real runs: a PR teacher (gal_tvd) records the prior its run was given, unused.
     return RunResult(
         path=tmp / name, family="ithor", model=model_name(variant, pr), variant=variant, pr=pr,
-        prior=prior if cs else "-", seed=seed, data=tmp / "data", test=summarize(recs),
+        prior=prior, seed=seed, data=tmp / "data", test=summarize(recs),
         test_file=path, best_checkpoint="c", prior_source=source if cs else "",
         prior_base=base,
     )  # fmt: skip
@@ -190,6 +191,9 @@ def test_claims_from_runs(tmp_path: Path) -> None:
     c = got["COGR > Baseline (Table I row 2)"]
     assert c["difference"] == pytest.approx(c["a"]["sr_all"] - c["b"]["sr_all"])
     assert c["a"]["seeds"] == 3 and c["episodes"] == 120 and c["family"] == "ithor"
+    t = got["COGR+TVD+PR > GAL+TVD teacher (Table II)"]
+    assert t["a"]["prior"] == "gpt" and t["b"]["prior"] is None  # the teacher used no prior
+    assert got["COGR > Baseline (Table I row 2)"]["b"]["prior"] is None
     sh = got["real prior > shuffled prior (Table III, COGR+TVD+PR)"]
     assert sh["a"]["prior"] == "gpt" and sh["b"]["prior"] == "shuffled gpt (seed 0)"
     md = claims_markdown(claims)

@@ -730,7 +730,12 @@ def _claim(
 
     def row(rs: Sequence[RunResult]) -> dict[str, Any]:
         m, _ = mean_ci([100.0 * metric(r.test, "sr", "all") for r in rs])
-        return {"model": rs[0].model, "prior": rs[0].prior, "seeds": len(rs), "sr_all": m}
+        from cogrnav.models.config import ModelConfig
+
+        # A commonsense-free row (baseline, GAL+TVD) used no prior, whatever its run recorded.
+        uses = ModelConfig.preset(rs[0].variant).uses_commonsense
+        prior = rs[0].prior if uses else None
+        return {"model": rs[0].model, "prior": prior, "seeds": len(rs), "sr_all": m}
 
     return {
         "claim": text, "family": family, "metric": "sr_all", "a": row(a), "b": row(b),

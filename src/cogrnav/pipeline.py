@@ -63,6 +63,13 @@ class RunConfig:
     """Batched synchronous trainer (fast) or the lineage's Hogwild A3C."""
     total_frames: int | None = None
     """Override the training preset's frames per run."""
+    imitation_frames: int | None = None
+    """Override the preset's imitation window (quick: the whole run): the imitation aid applies
+    during the first this many frames of each run (each PR stage), then Eq. (10) alone; 0 = no
+    imitation at all (the paper's A3C)."""
+    eval_episodes: int | None = None
+    """Test/val episodes per evaluation: None = the preset's (quick: 200), 0 = the whole fixed
+    list (1,000 for AI2-Thor: 250 per room type, the lineage's protocol)."""
     device: str = "auto"
     """Torch device for training and evaluation."""
     data: Path | None = None
@@ -89,6 +96,8 @@ class RunConfig:
         from cogrnav.errors import UsageError, check_range
 
         check_range("--total-frames", self.total_frames)
+        check_range("--imitation-frames", self.imitation_frames, low=0)
+        check_range("--eval-episodes", self.eval_episodes, low=0)
         if not self.seeds:
             raise UsageError("--seeds needs at least one seed, e.g. --seeds 0 1")
         for s in self.seeds:
@@ -299,6 +308,12 @@ def run(cfg: RunConfig) -> Path:
         }
         if cfg.total_frames:
             over["total_frames"] = cfg.total_frames
+        if cfg.imitation_frames == 0:
+            over["imitation_coef"] = 0.0
+        elif cfg.imitation_frames is not None:
+            over["imitation_frames"] = cfg.imitation_frames
+        if cfg.eval_episodes is not None:
+            over["eval_episodes"] = cfg.eval_episodes or None
         tcfg = train_preset(cfg.preset, **over)
         if cfg.glove_file is not None:
             tcfg = dataclasses.replace(

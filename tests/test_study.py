@@ -1,4 +1,5 @@
-"""World diagnostics (``cogrnav study diagnose``): tables, the scripted agents, paired gaps."""
+"""The commonsense study (`cogrnav study`): world diagnostics, the scripted agents, paired gaps,
+and the resumable training parts."""
 
 from __future__ import annotations
 
@@ -220,3 +221,46 @@ def test_study_usage_and_unknown_part() -> None:
         timeout=60,
     )
     assert p.returncode == 2 and "diagnose" in p.stderr
+
+
+def test_study_core_then_priors_reuse_and_score_the_whole_test_list(
+    smoke_root: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import torch
+
+    from cogrnav.cli import main
+    from cogrnav.train import config as train_config
+    from cogrnav.train.run import read_run_info
+
+    # The quick training preset shrunk to seconds; the command lines are the documented ones.
+    tiny = dict(train_config.PRESETS["smoke"], total_frames=64, checkpoint_every=32, log_every=32,
+                num_envs=2, eval_max_steps=10)  # fmt: skip
+    monkeypatch.setitem(train_config.PRESETS, "quick", tiny)
+    torch.set_num_threads(1)
+    out = tmp_path / "study"
+    args = ["--data", str(smoke_root), "--out", str(out), "--seeds", "0", "--total-frames", "64"]
+    assert main(["study", "core", *args, "--no-progress"]) == 0
+    runs = out / "runs"
+    assert sorted(p.name for p in runs.iterdir()) == [
+        "baseline_s0", "cogr_s0", "cogr_tvd_s0", "pr_s0",
+    ]  # fmt: skip
+    cfg = json.loads((runs / "cogr_s0" / "config.json").read_text())
+    assert cfg["total_frames"] == 64 and cfg["imitation_frames"] == 16  # 25 % of the budget
+    assert cfg["eval_episodes"] is None  # the whole fixed list
+    n_test = len(load_episode_list(smoke_root, "test"))
+    rec = json.loads((out / "report" / "report.json").read_text())
+    assert rec["claims"], "core writes a verdict per computable paper claim"
+    assert all(c["episodes"] == n_test for c in rec["claims"] if c["paired"])
+    done = (runs / "pr_s0" / "stage2" / "run.json").stat().st_mtime_ns
+    assert read_run_info(runs / "pr_s0" / "stage2")["status"] == "done"
+
+    assert main(["study", "priors", *args, "--no-progress"]) == 0
+    names = sorted(p.name for p in runs.iterdir())
+    assert {"pr_scenes_s0", "pr_shuffled_s0", "pr_uniform_s0"} <= set(names)
+    assert "pr_embedding_s0" not in names  # the main prior's PR row is core's pr_s0
+    assert (runs / "pr_s0" / "stage2" / "run.json").stat().st_mtime_ns == done  # reused
+    rec = json.loads((out / "report" / "report.json").read_text())
+    assert {"real prior > shuffled prior (Table III, COGR+TVD+PR)",
+            "real prior > zero (uniform) prior (Table III, COGR+TVD+PR)"} <= {
+        c["claim"] for c in rec["claims"]
+    }  # fmt: skip

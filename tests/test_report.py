@@ -83,6 +83,11 @@ def test_tables_rows_seeds_and_csv() -> None:
     # Table IV starts with Random, ends with ours
     t4_rows = [r[1][0] for r in t4.rows]
     assert t4_rows[0] == "Random" and t4_rows[-1] == "Ours (COGR+TVD+PR)"
+    oracle = {"ithor": summary(1.0, 1.0, 1.0, 1.0)}
+    t4o = build_tables(results, random, ci="t", oracle=oracle)[3]
+    assert [r[1][0] for r in t4o.rows][-1] == "Shortest-path oracle (ceiling)"
+    line = next(ln for ln in t4o.markdown().splitlines() if "Shortest-path oracle" in ln)
+    assert "100.00/100.00" in line
     csv_lines = t2.csv().splitlines()
     assert csv_lines[0].split(",")[:6] == ["table", "id", "model", "family", "seeds", "sr_all"]
     gal = next(ln for ln in csv_lines if ",GAL+TVD," in ln).split(",")

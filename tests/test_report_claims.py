@@ -229,7 +229,7 @@ def test_write_report_has_claims(tmp_path: Path, monkeypatch: pytest.MonkeyPatch
         results[d] = r
     monkeypatch.setattr(report, "load_run", lambda p, cfg: results[Path(p)])
     cfg = report.ReportConfig(
-        runs=[tmp_path / "runs"], out=tmp_path / "rep", random=False, curves=False,
+        runs=[tmp_path / "runs"], out=tmp_path / "rep", random=False, oracle=False, curves=False,
         trajectories=0, score_missing=False,
     )  # fmt: skip
     out = report.write_report(cfg)

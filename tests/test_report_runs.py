@@ -65,7 +65,12 @@ def test_killed_run_left_out_and_tables_carry_the_aids(
     md = (rep / "report.md").read_text()
     assert "Left out (not finished)" in md
     rows4 = [ln for ln in (rep / "table4.md").read_text().splitlines() if ln.startswith("| I ")]
-    assert [ln.split("|")[2].strip() for ln in rows4] == ["Random", "Baseline", "COGR"]
+    assert [ln.split("|")[2].strip() for ln in rows4] == [
+        "Random",
+        "Baseline",
+        "COGR",
+        "Shortest-path oracle (ceiling)",
+    ]
 
     t1 = (rep / "table1.md").read_text()
     foot = next(ln for ln in t1.splitlines() if ln.startswith("Training aids:"))

@@ -74,6 +74,10 @@ class DiagnoseConfig:
     """Offline dataset root (dataset.json); its training split gives the scenes prior."""
     out: Path = Path("runs/diagnose")
     """Output folder: diagnostics.json, diagnostics.md, diagnostics.png."""
+    train_data: Path | None = None
+    """Dataset whose training split gives the scenes prior (default: --data). For the shift
+    test: --data holds only test rooms baked under a placement shift, --train-data the
+    unshifted world the agent would have trained in."""
     split: str = "test"
     """Split whose fixed episode list (ROOT/episodes/SPLIT.jsonl, else the generated one) is used."""
     priors: list[Path] = field(default_factory=list)
@@ -439,7 +443,7 @@ def _agents(cfg: DiagnoseConfig, ds: OfflineDataset) -> tuple[dict[str, Any], di
     scenes = build_scenes_prior(
         list(fam.targets),
         list(fam.categories),
-        ScenesConfig(data=ds.root, allow_unseen=True),
+        ScenesConfig(data=cfg.train_data or ds.root, allow_unseen=True),
         family=fam.name,
     )
     # The evaluated split's own co-occurrence: a prior no agent may have (it reads the test

@@ -59,6 +59,8 @@ class ReportConfig:
     """Add the Random agent row (Table IV), evaluated on each family's test episodes."""
     random_seed: int = 0
     """Seed of the Random agent."""
+    oracle: bool = True
+    """Add the shortest-path oracle row (Table IV): the ceiling of the same test episodes."""
     trajectories: int = 4
     """Test episodes of the best full model per family drawn as Fig. 5/6 (0: none)."""
     prior: str | None = None
@@ -634,8 +636,10 @@ def build_tables(
     random: dict[str, dict[str, Any]],
     prior: str | None = None,
     ci: str = "bootstrap",
+    oracle: dict[str, dict[str, Any]] | None = None,
 ) -> list[Table]:
-    """Tables I-IV from the scored runs (``random``: family -> Random agent's test summary).
+    """Tables I-IV from the scored runs (``random`` / ``oracle``: family -> the Random agent's /
+    the shortest-path oracle's test summary; the oracle row closes Table IV as the ceiling).
 
     Tables I, II and IV use the COGR runs of one prior (``prior``, default
     :func:`primary_prior`), so different LLMs are never pooled; Table III has them all.
@@ -685,6 +689,14 @@ def build_tables(
         cells = _cells(results, fams, model=m)
         if any(c is not None for c in cells.values()):
             rows4.append(("I", [m], cells))
+    if oracle:
+        rows4.append(
+            (
+                "I",
+                ["Shortest-path oracle (ceiling)"],
+                {f: (aggregate_summary(oracle[f]) if f in oracle else None) for f in fams},
+            )
+        )
     t4 = Table("table4", "Table IV: the agents we have" + note, ["Method"], rows4)
     for t, rs in ((t1, results), (t2, results), (t3, cs), (t4, results)):
         t.ci = ci
@@ -869,9 +881,12 @@ def per_room_markdown(results: Sequence[RunResult]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def random_summaries(results: Sequence[RunResult], cfg: ReportConfig) -> dict[str, dict[str, Any]]:
-    """Evaluate the Random agent on each family's test episodes (as many as the runs used)."""
-    from cogrnav.evaluate.agents import RandomAgent
+def random_summaries(
+    results: Sequence[RunResult], cfg: ReportConfig, agent: str = "random"
+) -> dict[str, dict[str, Any]]:
+    """Evaluate the Random agent (``agent="oracle"``: the shortest-path oracle) on each family's
+    test episodes (as many as the runs used, with their episode cap)."""
+    from cogrnav.evaluate.agents import OracleAgent, RandomAgent
     from cogrnav.evaluate.metrics import read_records, summarize
     from cogrnav.evaluate.runner import evaluate
     from cogrnav.evaluate.select import fixed_episodes
@@ -891,7 +906,7 @@ def random_summaries(results: Sequence[RunResult], cfg: ReportConfig) -> dict[st
         recs = evaluate(
             data,
             "test",
-            RandomAgent(cfg.random_seed),
+            RandomAgent(cfg.random_seed) if agent == "random" else OracleAgent(),
             episodes=eps,
             max_steps=max_steps,
             progress=cfg.progress,
@@ -936,7 +951,8 @@ def write_report(cfg: ReportConfig) -> dict[str, Any]:
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     random = random_summaries(results, cfg) if cfg.random else {}
-    tables = build_tables(results, random, cfg.prior, ci=cfg.ci)
+    oracle = random_summaries(results, cfg, "oracle") if cfg.oracle else {}
+    tables = build_tables(results, random, cfg.prior, ci=cfg.ci, oracle=oracle)
     md = [
         "# cogrnav report",
         "",
@@ -1000,6 +1016,7 @@ def write_report(cfg: ReportConfig) -> dict[str, Any]:
         "ci": cfg.ci,
         "claims": claims,
         "random": random,
+        "oracle": oracle,
         "figures": figs,
     }  # fmt: skip
     (out / "report.json").write_text(json.dumps(report, indent=1))

@@ -260,8 +260,10 @@ def test_pr_two_stages_and_report(data: tuple[Path, Path], tmp_path: Path) -> No
     csv_rows = (rep / "table2.csv").read_text().splitlines()
     assert csv_rows[0].startswith("table,id,model,family,seeds,sr_all,sr_all_ci95")
     assert len(csv_rows) == 3  # header + GAL+TVD + COGR+TVD+PR (no plain COGR+TVD run)
-    for png in ("curves_ithor.png", "trajectories_ithor.png"):
+    for png in ("curves_ithor.png", "trajectories_ithor.png", "val_curves_ithor.png",
+                "per_room_ithor.png"):  # fmt: skip
         assert (rep / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert {"val_curves_ithor", "per_room_ithor"} <= set(report["figures"])
 
 
 def test_cli_train_and_errors(

@@ -88,6 +88,83 @@ def learning_curves(
     return out
 
 
+def val_curves(
+    series: Sequence[tuple[str, int, list[tuple[int, float]]]],
+    out: Path,
+    title: str = "",
+    footnote: str = "",
+) -> Path:
+    """Validation SR (%) of every scored checkpoint vs training frames: one line per
+    ``(model, seed, [(frames, sr in [0, 1]), ...])``, one colour per model (its seeds share it)."""
+    plt = _mpl()
+    fig, ax = plt.subplots(figsize=(7, 3.8))
+    models = list(dict.fromkeys(m for m, _, _ in series))
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for model, seed, pts in series:
+        pts = sorted(pts)
+        if not pts:
+            continue
+        c = colours[models.index(model) % len(colours)]
+        first = all(s != model for s, _, _ in series[: series.index((model, seed, pts))])
+        ax.plot([f for f, _ in pts], [100 * v for _, v in pts], "-o", color=c, ms=3, lw=1.2,
+                label=model if first else None)  # fmt: skip
+    ax.set_xlabel("training frames")
+    ax.set_ylabel("val SR (%)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="best")
+    if title:
+        ax.set_title(title, fontsize=10)
+    fig.tight_layout()
+    _footnote(fig, footnote, width=110)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out
+
+
+def room_bars(
+    groups: dict[str, list[dict[str, Any]]],
+    out: Path,
+    title: str = "",
+    footnote: str = "",
+) -> Path:
+    """Test SR (%) per room type and overall: a bar per model (mean over seeds) and a dot per seed.
+    ``groups``: model -> its seeds' ``metrics.summarize`` dicts."""
+    plt = _mpl()
+    rooms = list(dict.fromkeys(room for ss in groups.values() for s in ss for room in s["by_room"]))
+    cols = [*rooms, "overall"]
+    fig, ax = plt.subplots(figsize=(max(6.0, 1.2 * len(cols) * max(1, len(groups)) / 2.5), 3.8))
+    w = 0.8 / max(1, len(groups))
+    x = np.arange(len(cols))
+    for i, (model, ss) in enumerate(groups.items()):
+        per_seed = np.array(
+            [
+                [
+                    100 * float((s["overall"] if c == "overall" else s["by_room"].get(c, {}))
+                                .get("all", {}).get("sr", np.nan))
+                    for c in cols
+                ]
+                for s in ss
+            ]
+        )  # fmt: skip  # (seeds, cols)
+        xs = x + (i - (len(groups) - 1) / 2) * w
+        ax.bar(xs, np.nanmean(per_seed, axis=0), w, label=f"{model} ({len(ss)} seeds)")
+        for row in per_seed:
+            ax.plot(xs, row, "k.", ms=3)
+    ax.set_xticks(x, cols)
+    ax.set_ylabel("test SR (%)")
+    ax.grid(alpha=0.3, axis="y")
+    ax.legend(fontsize=7, ncol=2)
+    if title:
+        ax.set_title(title, fontsize=10)
+    fig.tight_layout()
+    _footnote(fig, footnote)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out
+
+
 def replay_path(
     transitions: np.ndarray,
     index: dict[str, int],

@@ -881,6 +881,29 @@ def per_room_markdown(results: Sequence[RunResult]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _row_label(r: RunResult) -> str:
+    """The model, and its prior when the model uses one (commonsense-free rows ignore theirs)."""
+    from cogrnav.models.config import ModelConfig
+
+    uses = ModelConfig.preset(r.variant).uses_commonsense
+    return f"{r.model} [{r.prior}]" if uses and r.prior not in ("-", "") else r.model
+
+
+def _val_points(run: Path) -> list[tuple[int, float]]:
+    """(frames, val SR) of every checkpoint the run's selection scored (eval/summary.json)."""
+    try:
+        d = json.loads((Path(run) / "eval" / "summary.json").read_text())
+    except (OSError, ValueError):
+        return []
+    out = []
+    for c in d.get("checkpoints") or []:
+        try:
+            out.append((int(c["frames"]), float(c["val"]["overall"]["all"]["sr"])))
+        except (KeyError, TypeError, ValueError):
+            continue
+    return out
+
+
 def random_summaries(
     results: Sequence[RunResult], cfg: ReportConfig, agent: str = "random"
 ) -> dict[str, dict[str, Any]]:
@@ -982,6 +1005,21 @@ def write_report(cfg: ReportConfig) -> dict[str, Any]:
                 footnote=_footnote(fr),
             )  # fmt: skip
             figs[f"curves_{fam}"] = p.name
+            vals = [(r.model, r.seed, _val_points(r.path)) for r in fr]
+            if any(pts for _, _, pts in vals):
+                p = figures.val_curves(
+                    vals, out / f"val_curves_{fam}.png", title=f"{title}: val SR per checkpoint",
+                    footnote=_footnote(fr),
+                )  # fmt: skip
+                figs[f"val_curves_{fam}"] = p.name
+        groups: dict[str, list[dict[str, Any]]] = {}
+        for r in fr:
+            groups.setdefault(_row_label(r), []).append(r.test)
+        p3 = figures.room_bars(
+            groups, out / f"per_room_{fam}.png", title=f"{title}: test SR per room type",
+            footnote=_footnote(fr),
+        )  # fmt: skip
+        figs[f"per_room_{fam}"] = p3.name
         if cfg.trajectories > 0:
             pref = ["COGR+TVD+PR", "COGR+TVD", "COGR", "GAL+TVD", "Baseline"]
             best = sorted(

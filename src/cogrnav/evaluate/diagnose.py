@@ -59,7 +59,7 @@ from cogrnav.envs.core import EnvConfig
 from cogrnav.envs.vector import BatchedObjectNav
 from cogrnav.evaluate.agents import OracleAgent, RandomAgent
 from cogrnav.offline.actions import DONE, MOVE_AHEAD, ROTATE_LEFT, ROTATE_RIGHT
-from cogrnav.offline.reader import DETR, OfflineDataset, OfflineScene
+from cogrnav.offline.reader import DETR, OfflineDataset, OfflineScene, bfs_distance
 
 log = logging.getLogger(__name__)
 
@@ -173,16 +173,7 @@ def category_distance(scene: OfflineScene) -> np.ndarray:
             continue
         rows = [scene.index[k] for k in keys if k in scene.index]
         near[rows, j] = True
-    dist = np.full(near.shape, -1, np.int32)
-    frontier = near.copy()
-    dist[frontier] = 0
-    level = 0
-    while frontier.any():
-        level += 1
-        # (V, 5, C): u joins the next level of c when one of its moves lands in c's frontier.
-        frontier = frontier[scene.transitions].any(axis=1) & (dist < 0)
-        dist[frontier] = level
-    return dist
+    return bfs_distance(scene.transitions, near)
 
 
 @dataclass

@@ -30,6 +30,17 @@ def _mpl() -> Any:
     return plt
 
 
+def _save(fig: Any, out: Path, footnote: str, width: int = 150) -> Path:
+    """Lay out, print the footnote (the runs' aids) under the plots, write the PNG, close."""
+    plt = _mpl()
+    fig.tight_layout()
+    _footnote(fig, footnote, width=width)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out
+
+
 def smooth(y: Sequence[float], k: int) -> np.ndarray:
     """Trailing moving average over ``k`` points (NaNs skipped)."""
     a = np.asarray(y, dtype=float)
@@ -80,12 +91,7 @@ def learning_curves(
     axes[0].legend(fontsize=7, loc="best")
     if title:
         fig.suptitle(title)
-    fig.tight_layout()
-    _footnote(fig, footnote)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=120)
-    plt.close(fig)
-    return out
+    return _save(fig, out, footnote)
 
 
 def val_curves(
@@ -114,12 +120,7 @@ def val_curves(
     ax.legend(fontsize=7, loc="best")
     if title:
         ax.set_title(title, fontsize=10)
-    fig.tight_layout()
-    _footnote(fig, footnote, width=110)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=120)
-    plt.close(fig)
-    return out
+    return _save(fig, out, footnote, width=110)
 
 
 def room_bars(
@@ -157,12 +158,7 @@ def room_bars(
     ax.legend(fontsize=7, ncol=2)
     if title:
         ax.set_title(title, fontsize=10)
-    fig.tight_layout()
-    _footnote(fig, footnote)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=120)
-    plt.close(fig)
-    return out
+    return _save(fig, out, footnote)
 
 
 def replay_path(
@@ -285,9 +281,4 @@ def trajectory_grid(
     if not drawn:
         plt.close(fig)
         return None
-    fig.tight_layout()
-    _footnote(fig, footnote, width=60 * len(recs))
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=120)
-    plt.close(fig)
-    return out
+    return _save(fig, out, footnote, width=60 * len(recs))

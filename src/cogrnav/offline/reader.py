@@ -200,6 +200,24 @@ def rotation_step_of(keys: list[str]) -> int:
     return min(d for d in diffs if d > 0)
 
 
+def bfs_distance(transitions: np.ndarray, goal: np.ndarray) -> np.ndarray:
+    """Fewest moves from each view into ``goal``: multi-source BFS on the reversed transition
+    graph, vectorised over views per level.
+
+    ``transitions`` (V, 5) next view per move; ``goal`` (V,) or (V, K) bool (K goal sets at
+    once). Returns int32 of ``goal``'s shape, 0 on the goal, -1 where unreachable."""
+    dist = np.full(goal.shape, -1, dtype=np.int32)
+    frontier = goal.copy()
+    dist[frontier] = 0
+    level = 0
+    while frontier.any():
+        level += 1
+        # u joins the next level if one of its moves lands in the current frontier: (V, 5[, K]).
+        frontier = frontier[transitions].any(axis=1) & (dist < 0)
+        dist[frontier] = level
+    return dist
+
+
 class OfflineScene:
     """One scene folder as dense arrays indexed by viewpoint (see module docstring).
 
@@ -306,16 +324,7 @@ class OfflineScene:
         Multi-source BFS on the reversed transition graph, vectorised over views per BFS level.
         """
         if target not in self._distance:
-            dist = np.full(len(self.keys), -1, dtype=np.int32)
-            frontier = self.visible_targets[:, target].copy()
-            dist[frontier] = 0
-            level = 0
-            while frontier.any():
-                level += 1
-                # u joins the next level if one of its moves lands in the current frontier.
-                frontier = frontier[self.transitions].any(axis=1) & (dist < 0)
-                dist[frontier] = level
-            self._distance[target] = dist
+            self._distance[target] = bfs_distance(self.transitions, self.visible_targets[:, target])
         return self._distance[target]
 
     def distances(self) -> np.ndarray:

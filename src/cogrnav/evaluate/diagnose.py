@@ -164,16 +164,7 @@ def category_distance(scene: OfflineScene) -> np.ndarray:
 
     The per-category twin of :meth:`OfflineScene.distance` (which covers the targets only; the
     RoboThor-like family has more categories than targets)."""
-    cats = scene.family.categories
-    col = {c: j for j, c in enumerate(cats)}
-    near = np.zeros((scene.num_views, len(cats)), bool)
-    for oid, keys in scene.visible_objects.items():
-        j = col.get(object_type(oid))
-        if j is None:
-            continue
-        rows = [scene.index[k] for k in keys if k in scene.index]
-        near[rows, j] = True
-    return bfs_distance(scene.transitions, near)
+    return bfs_distance(scene.transitions, scene.visible_types(scene.family.categories))
 
 
 @dataclass

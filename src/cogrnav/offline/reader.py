@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import re
 from collections import OrderedDict
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
@@ -302,9 +303,13 @@ class OfflineScene:
         return trans
 
     def _build_visible(self) -> np.ndarray:
-        T = len(self.family.targets)
-        out = np.zeros((len(self.keys), T), dtype=bool)
-        col = {t: i for i, t in enumerate(self.family.targets)}
+        return self.visible_types(self.family.targets)
+
+    def visible_types(self, types: Sequence[str]) -> np.ndarray:
+        """(V, K) bool: an instance of ``types[k]`` is visible from view ``v`` (within the
+        visibility distance, ``visible_object_map``)."""
+        out = np.zeros((len(self.keys), len(types)), dtype=bool)
+        col = {t: i for i, t in enumerate(types)}
         for obj_id, keys in self.visible_objects.items():
             c = col.get(object_type(obj_id))
             if c is None:

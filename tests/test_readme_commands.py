@@ -90,7 +90,8 @@ def test_readme_step_by_step_commands_run(
         ran.append(cmd)
     assert len(ran) >= 15
     for p in ("prior.json", "prior.png", "prior_scenes.json", "random.jsonl", "oracle.jsonl",
-              "cogr.jsonl", "runs/cogr_tvd/eval/summary.json", "runs/pr/stage2/run.json",
+              "cogr.jsonl", "cogr_sampled.jsonl", "runs/cogr_tvd/eval/summary.json",
+              "runs/pr/stage2/run.json",
               "report/report.md"):  # fmt: skip
         assert (tmp_path / p).is_file(), p
     assert list((tmp_path / "figs").iterdir())

@@ -75,6 +75,11 @@ def test_bake_presets_follow_the_scheme(tmp_path: Path) -> None:
     ((_, _, paper, _),) = resolve(BakeConfig(out=tmp_path, preset="paper", family="ithor"))
     assert sorted(ithor_room_of(s)[1] for s in paper["val"]) == sorted([*range(21, 26)] * 4)
     assert all(ithor_room_of(s)[1] >= 26 for s in paper["test"]) and len(paper["test"]) == 20
+    # study: the paper's scenes at quick's 224 px with oracle detections
+    ((_, fam, study, size),) = resolve(BakeConfig(out=tmp_path, preset="study"))
+    assert fam == "ithor" and size == 224 and study == paper
+    ((_, fam, apts, _),) = resolve(BakeConfig(out=tmp_path, preset="study", family="robothor"))
+    assert fam == "robothor" and [len(apts[k]) for k in ("train", "val", "test")] == [60, 5, 10]
     ((_, _, smoke, _),) = resolve(BakeConfig(out=tmp_path, preset="smoke"))
     for split, names in smoke.items():
         assert all(ithor_split_of(ithor_room_of(s)[1]) == split for s in names)

@@ -247,6 +247,9 @@ def test_study_core_then_priors_reuse_and_score_the_whole_test_list(
     cfg = json.loads((runs / "cogr_s0" / "config.json").read_text())
     assert cfg["total_frames"] == 64 and cfg["imitation_frames"] == 16  # 25 % of the budget
     assert cfg["eval_episodes"] is None  # the whole fixed list
+    assert cfg["eval_decode"] == "sample" and cfg["eval_also_decode"] == "greedy"
+    assert "sample in the tables, greedy here" in (out / "report" / "decoding.md").read_text()
+    assert (runs / "cogr_s0" / "eval" / "summary.sample.json").is_file()
     n_test = len(load_episode_list(smoke_root, "test"))
     rec = json.loads((out / "report" / "report.json").read_text())
     assert rec["claims"], "core writes a verdict per computable paper claim"
@@ -259,6 +262,13 @@ def test_study_core_then_priors_reuse_and_score_the_whole_test_list(
     assert {"pr_scenes_s0", "pr_shuffled_s0", "pr_uniform_s0"} <= set(names)
     assert "pr_embedding_s0" not in names  # the main prior's PR row is core's pr_s0
     assert (runs / "pr_s0" / "stage2" / "run.json").stat().st_mtime_ns == done  # reused
+    # The ablation rows distil from core's teacher: no stage 1 of their own, the same checkpoint.
+    teacher = json.loads((runs / "pr_s0" / "pr.json").read_text())["teacher"]
+    for row in ("pr_scenes_s0", "pr_shuffled_s0", "pr_uniform_s0"):
+        assert not (runs / row / "stage1").exists(), row
+        meta = json.loads((runs / row / "pr.json").read_text())
+        assert meta["shared_stage1"] and meta["teacher"] == teacher
+        assert json.loads((runs / row / "stage2" / "config.json").read_text())["teacher"] == teacher
     rec = json.loads((out / "report" / "report.json").read_text())
     assert {"real prior > shuffled prior (Table III, COGR+TVD+PR)",
             "real prior > zero (uniform) prior (Table III, COGR+TVD+PR)"} <= {

@@ -93,8 +93,14 @@ def run_mode(
         hist.update(actions.tolist())
         return actions
 
+    policy_bind = policy.bind
+
+    def bind(env: object) -> None:  # both read the env: the expert its tables, the policy its store
+        expert.bind(env)
+        policy_bind(env)
+
     policy.act = act  # type: ignore[method-assign]
-    policy.bind = expert.bind  # type: ignore[attr-defined]
+    policy.bind = bind  # type: ignore[method-assign]
     torch.manual_seed(seed)
     recs = evaluate(data, split, policy, episodes=episodes, progress=False)
     steps = sum(hist.values())

@@ -17,6 +17,7 @@ offline sentence-embedding stand-in (labelled as such), not an LLM.
 from __future__ import annotations
 
 import dataclasses
+import json
 import logging
 import sys
 import time
@@ -70,6 +71,13 @@ class RunConfig:
     eval_episodes: int | None = None
     """Test/val episodes per evaluation: None = the preset's (quick: 200), 0 = the whole fixed
     list (1,000 for AI2-Thor: 250 per room type, the lineage's protocol)."""
+    eval_decode: Literal["greedy", "sample"] = "greedy"
+    """How checkpoints are scored (selection, PR's teacher, test): ``greedy`` = argmax actions
+    (VTNet's evaluation); ``sample`` = actions drawn from pi(.|s), seeded (SAVN's). Named in
+    every table's footnote."""
+    eval_also_decode: Literal["none", "greedy", "sample"] = "none"
+    """Also score each selected checkpoint on test with this decoding (a report section beside
+    the tables; never used to choose)."""
     device: str = "auto"
     """Torch device for training and evaluation."""
     data: Path | None = None
@@ -193,7 +201,7 @@ def prior_inputs_path(prior: Path) -> Path:
 # the paths, which are compared by content (run.json ``inputs``) instead.
 _NOT_COMPARED = (
     "out", "data", "prior", "teacher", "progress", "quiet", "device", "threads", "resume",
-    "force", "tags", "preset", "eval_episodes", "eval_max_steps",
+    "force", "tags", "preset", "eval_episodes", "eval_max_steps", "eval_also_decode",
 )  # fmt: skip
 
 
@@ -245,6 +253,34 @@ def check_reusable(run_dir: Path, want: TrainConfig) -> None:
             f"({'; '.join(problems)}). Delete that folder to train it again, choose another "
             "--out, or repeat the command that made it."
         )
+
+
+def shared_teacher(main_pr: Path, s1: TrainConfig) -> Path | None:
+    """The teacher checkpoint of the finished PR run ``main_pr`` when its stage 1 is the run
+    ``s1`` describes (the same commonsense-free training; the prior does not enter it), else
+    None (then a PR row trains its own stage 1)."""
+    if not (main_pr / "pr.json").is_file() or reuse_problems(main_pr / "stage1", s1):
+        return None
+    teacher = Path(json.loads((main_pr / "pr.json").read_text()).get("teacher", ""))
+    return teacher if teacher.is_file() else None
+
+
+def train_student(run_dir: Path, s2: TrainConfig, teacher: Path, main_pr: Path) -> None:
+    """PR's stage 2 alone into ``run_dir/stage2``, distilled from ``teacher`` (another PR
+    row's stage-1 choice); ``run_dir/pr.json`` says whose stage 1 it is."""
+    from cogrnav.offline.io import write_json_atomic
+    from cogrnav.train.launch import train
+
+    st2 = dataclasses.replace(
+        s2, teacher=teacher, resume=(run_dir / "stage2" / "config.json").is_file()
+    )
+    r2 = train(st2)
+    write_json_atomic(
+        run_dir / "pr.json",
+        {"kind": "pr", "stage1": f"../{main_pr.name}/stage1", "stage2": "stage2",
+         "shared_stage1": True, "teacher": str(teacher), "stage2_result": r2},
+        indent=1,
+    )  # fmt: skip
 
 
 def run(cfg: RunConfig) -> Path:
@@ -314,6 +350,8 @@ def run(cfg: RunConfig) -> Path:
             over["imitation_frames"] = cfg.imitation_frames
         if cfg.eval_episodes is not None:
             over["eval_episodes"] = cfg.eval_episodes or None
+        over["eval_decode"] = cfg.eval_decode
+        over["eval_also_decode"] = cfg.eval_also_decode
         tcfg = train_preset(cfg.preset, **over)
         if cfg.glove_file is not None:
             tcfg = dataclasses.replace(
@@ -323,10 +361,16 @@ def run(cfg: RunConfig) -> Path:
             from cogrnav.train.launch import pr_stage_configs
 
             s1, s2 = pr_stage_configs(dataclasses.replace(tcfg, out=run_dir))
-            check_reusable(run_dir / "stage1", s1)
             check_reusable(run_dir / "stage2", s2)
             if read_run_info(run_dir / "stage2").get("status") == "done":
                 continue
+            teacher = shared_teacher(out / "runs" / f"pr_s{seed}", s1) if name != "pr" else None
+            if teacher is not None:
+                # The prior ablation's rows share the main PR row's teacher (the same
+                # commonsense-free stage 1 of this seed): only the prior differs between them.
+                train_student(run_dir, s2, teacher, out / "runs" / f"pr_s{seed}")
+                continue
+            check_reusable(run_dir / "stage1", s1)
             train_pr(
                 dataclasses.replace(tcfg, resume=(run_dir / "stage1" / "config.json").exists())
             )

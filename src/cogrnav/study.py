@@ -61,6 +61,14 @@ class StudyConfig:
     """A prior file (e.g. an LLM's) to use as the main prior instead."""
     eval_episodes: int = 0
     """Val/test episodes per evaluation; 0 = the whole fixed list (1,000 for AI2-Thor)."""
+    decode: Literal["greedy", "sample"] = "sample"
+    """How checkpoints are selected (PR's teacher included) and tested: ``sample`` = actions
+    drawn from pi(.|s), seeded (SAVN's evaluation); ``greedy`` = argmax actions (VTNet's). The
+    study samples because its greedy policies flip between working and never calling Done from
+    one checkpoint to the next (docs/study.md, "The Done collapse")."""
+    also_decode: Literal["none", "greedy", "sample"] = "greedy"
+    """Also test every selected checkpoint with this decoding (report section "The same
+    checkpoints under the other decoding"; never used to choose)."""
     device: str = "auto"
     """Torch device for training and evaluation."""
     progress: bool = True
@@ -93,6 +101,8 @@ def run_config(cfg: StudyConfig, part: str) -> RunConfig:
         total_frames=cfg.total_frames,
         imitation_frames=round(cfg.imitation_until * cfg.total_frames),
         eval_episodes=cfg.eval_episodes,
+        eval_decode=cfg.decode,
+        eval_also_decode=cfg.also_decode,
         device=cfg.device,
         progress=cfg.progress,
         quiet=cfg.quiet,

@@ -60,6 +60,10 @@ class EvalConfig:
     full-observation evaluator); ``bf16`` / ``auto`` (bf16 where the hardware has bf16 units)
     = bf16 autocast, ~1.5x faster on an AMX CPU (docs/benchmarks.md); a logit tie within bf16
     rounding can then pick another action"""
+    decode: Literal["greedy", "sample"] = "greedy"
+    """checkpoint policy: ``greedy`` = argmax actions (VTNet's evaluation, the reported tables);
+    ``sample`` = actions drawn from pi(.|s) with --seed (SAVN's evaluation). A policy whose
+    P(Done) at the goal is never its largest scores 0 greedy and can still succeed sampled"""
     progress: bool = True
     """show a progress bar (stderr); --no-progress hides it"""
     quiet: bool = False
@@ -78,6 +82,11 @@ class EvalConfig:
         if self.agent == "checkpoint" and self.checkpoint is None:
             raise UsageError(
                 "--agent checkpoint needs --checkpoint PATH (a .pt file or run folder)"
+            )
+        if self.agent != "checkpoint" and self.decode != "greedy":
+            raise UsageError(
+                f"--decode is a checkpoint policy's option; --agent {self.agent} has no "
+                f"pi(.|s) to sample (drop --decode, or pass --agent checkpoint)"
             )
 
 
@@ -146,6 +155,7 @@ def main(argv: list[str] | None = None) -> int:
         from cogrnav.precision import resolve_amp
 
         agent.amp = resolve_amp(cfg.amp, resolve_device(cfg.device))  # type: ignore[attr-defined]
+        agent.set_decode(cfg.decode, cfg.seed)  # type: ignore[attr-defined]
     # Random and oracle ignore observations, so they run on datasets without feature files.
     needs_features = cfg.agent == "checkpoint"
     # View indices + the resident feature store: no per-step copies (the agents here all take it).
@@ -162,7 +172,8 @@ def main(argv: list[str] | None = None) -> int:
     write_records(out, records)
     print_summary(
         summarize(records),
-        title=f"{cfg.agent} on {ds.root} / {cfg.split} ({len(records)} episodes)",
+        title=f"{cfg.agent} on {ds.root} / {cfg.split} ({len(records)} episodes"
+        + (f", sampled actions, seed {cfg.seed})" if cfg.decode == "sample" else ")"),
     )
     log.info(f"per-episode records: {out}")
     return 0

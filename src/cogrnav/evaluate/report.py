@@ -75,6 +75,10 @@ class ReportConfig:
     """Show evaluation progress bars (stderr; off by default, ``--no-progress`` keeps them off)."""
     quiet: bool = False
     """Print only the report, warnings and errors: no progress bars."""
+    decode: Literal["greedy", "sample"] | None = None
+    """Score the checkpoints with this decoding instead of each run's own (``eval_decode`` in its
+    config.json; ``greedy`` for runs from before the option): ``sample`` re-selects every run
+    with actions drawn from pi(.|s) (SAVN's evaluation), kept apart from the greedy records."""
     ci: Literal["bootstrap", "t"] = "bootstrap"
     """Interval shown in the Markdown tables: ``bootstrap`` = 95 % percentile interval of a
     stratified bootstrap (seeds resampled, then each seed's test episodes resampled within room
@@ -100,6 +104,7 @@ class RunResult:
     aids: dict[str, Any] = field(default_factory=dict)  # run.json "aids" (cogrnav.train.aids)
     prior_source: str = ""  # provenance "source" of the prior file ("" for none)
     prior_base: str | None = None  # shuffled prior: the label of the prior it was made from
+    test_also: dict[str, Any] | None = None  # the same checkpoint on test, other decoding
 
 
 def model_name(variant: str, pr: bool) -> str:
@@ -180,20 +185,28 @@ def load_run(run: Path, cfg: ReportConfig) -> RunResult | None:
 
     info = json.loads((run / "run.json").read_text())
     tcfg = TrainConfig.load(run / "config.json")
+    decode = cfg.decode or tcfg.eval_decode
     summary_path = run / "eval" / "summary.json"
+    if decode != "greedy":  # kept apart: a greedy summary stays valid beside it
+        summary_path = run / "eval" / f"summary.{decode}.json"
     stale: list[str] = []
     if summary_path.is_file() and cfg.score_missing and (run / "checkpoints").is_dir():
         # Reuse a selection only while the checkpoints and the evaluation cap are unchanged.
-        stale = stale_summary(run, tcfg.eval_episodes, tcfg.eval_max_steps)
+        stale = stale_summary(run, tcfg.eval_episodes, tcfg.eval_max_steps, decode)
         if stale:
             log.warning(f"re-selecting {run}: eval/summary.json is stale ({'; '.join(stale)})")
+        elif tcfg.eval_also_decode not in ("none", decode) and "test_also" not in json.loads(
+            summary_path.read_text()
+        ):
+            stale = [f"no {tcfg.eval_also_decode} scoring of the selected checkpoint yet"]
     if not summary_path.is_file() or stale:
         if not cfg.score_missing or not (run / "checkpoints").is_dir():
             return None
         select(
             SelectConfig(
                 run=run, episodes=tcfg.eval_episodes, max_steps=tcfg.eval_max_steps, device=cfg.device,
-                progress=cfg.progress, threads=cfg.threads,
+                progress=cfg.progress, threads=cfg.threads, decode=decode,
+                also_decode=tcfg.eval_also_decode,
             )
         )  # fmt: skip
     summary = json.loads(summary_path.read_text())
@@ -212,7 +225,8 @@ def load_run(run: Path, cfg: ReportConfig) -> RunResult | None:
         test=summary["test"],
         test_file=run / summary["test_file"] if summary.get("test_file") else None,
         best_checkpoint=str(summary.get("best_checkpoint", "")),
-        aids=aids_of_run(run),
+        aids={**aids_of_run(run), "eval_decode": str(summary.get("decode", "greedy"))},
+        test_also=summary.get("test_also"),
         prior_source=str(prov.get("source") or ""),
         prior_base=prior_label({"prior": base}) if isinstance(base, dict) else None,
     )
@@ -881,6 +895,45 @@ def per_room_markdown(results: Sequence[RunResult]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def decoding_markdown(results: Sequence[RunResult]) -> str:
+    """The selected checkpoints on test under the other decoding (``eval_also_decode``), beside
+    the decoding of the tables; empty when no run has one. Mean over seeds, in percent."""
+    from cogrnav.evaluate.metrics import format_pct
+
+    groups: dict[tuple[str, str], list[RunResult]] = {}
+    for r in results:
+        if r.test_also:
+            groups.setdefault((FAMILY_TITLES.get(r.family, r.family), _row_label(r)), []).append(r)
+    if not groups:
+        return ""
+    main = {str(r.aids.get("eval_decode", "greedy")) for rs in groups.values() for r in rs}
+    also = {str(r.test_also["decode"]) for rs in groups.values() for r in rs if r.test_also}
+    a, b = "/".join(sorted(main)), "/".join(sorted(also))
+    lines = [
+        f"### The same checkpoints under the other decoding ({a} in the tables, {b} here)",
+        "",
+        "Selection used the tables' decoding only; these numbers never chose a checkpoint.",
+        "",
+        f"| family | model | seeds | SR ALL ({a}) | SR ALL ({b}) | SPL ALL ({a}) | SPL ALL ({b}) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+
+    def mean(xs: list[float]) -> str:
+        return format_pct(sum(xs) / len(xs))
+
+    for (fam, label), rs in sorted(groups.items()):
+        cols = []
+        for name in ("sr", "spl"):
+            cols.append(mean([metric(r.test, name, "all") for r in rs]))
+            cols.append(
+                mean([metric(r.test_also["summary"], name, "all") for r in rs if r.test_also])
+            )
+        lines.append(
+            f"| {fam} | {label} | {len(rs)} | {cols[0]} | {cols[1]} | {cols[2]} | {cols[3]} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
 def _row_label(r: RunResult) -> str:
     """The model, and its prior when the model uses one (commonsense-free rows ignore theirs)."""
     from cogrnav.models.config import ModelConfig
@@ -889,10 +942,12 @@ def _row_label(r: RunResult) -> str:
     return f"{r.model} [{r.prior}]" if uses and r.prior not in ("-", "") else r.model
 
 
-def _val_points(run: Path) -> list[tuple[int, float]]:
+def _val_points(run: Path, decode: str = "greedy") -> list[tuple[int, float]]:
     """(frames, val SR) of every checkpoint the run's selection scored (eval/summary.json)."""
+    from cogrnav.evaluate.select import summary_file
+
     try:
-        d = json.loads((Path(run) / "eval" / "summary.json").read_text())
+        d = json.loads(summary_file(run, decode).read_text())
     except (OSError, ValueError):
         return []
     out = []
@@ -994,6 +1049,10 @@ def write_report(cfg: ReportConfig) -> dict[str, Any]:
     per_room = per_room_markdown(results)
     (out / "per_room.md").write_text(per_room)
     md.append(per_room)
+    decoding = decoding_markdown(results)
+    if decoding:
+        (out / "decoding.md").write_text(decoding)
+        md.append(decoding)
     figs: dict[str, str] = {}
     for fam in sorted({r.family for r in results}):
         title = FAMILY_TITLES.get(fam, fam)
@@ -1005,7 +1064,10 @@ def write_report(cfg: ReportConfig) -> dict[str, Any]:
                 footnote=_footnote(fr),
             )  # fmt: skip
             figs[f"curves_{fam}"] = p.name
-            vals = [(r.model, r.seed, _val_points(r.path)) for r in fr]
+            vals = [
+                (r.model, r.seed, _val_points(r.path, str(r.aids.get("eval_decode", "greedy"))))
+                for r in fr
+            ]
             if any(pts for _, _, pts in vals):
                 p = figures.val_curves(
                     vals, out / f"val_curves_{fam}.png", title=f"{title}: val SR per checkpoint",
@@ -1047,7 +1109,8 @@ def write_report(cfg: ReportConfig) -> dict[str, Any]:
     report = {
         "runs": [
             {"path": str(r.path), "family": r.family, "model": r.model, "prior": r.prior, "seed": r.seed,
-             "best_checkpoint": r.best_checkpoint, "test": r.test, "aids": r.aids}
+             "best_checkpoint": r.best_checkpoint, "test": r.test, "aids": r.aids,
+             "test_also": r.test_also}
             for r in results
         ],
         "left_out": [{"path": str(p), "reason": w} for p, w in left_out],

@@ -1,12 +1,15 @@
 """Checkpoint selection as in the paper (§IV-A): score every checkpoint on val, test the best.
 
-For a run folder, every ``checkpoints/ckpt_*.pt`` is evaluated greedily (argmax actions) on the
-validation split's fixed episode list; the checkpoint with the highest SR (ties: higher SPL, then
-the later checkpoint) is then evaluated on the test split. Writes::
+For a run folder, every ``checkpoints/ckpt_*.pt`` is evaluated greedily (argmax actions; with
+``--decode sample`` actions drawn from pi(.|s), seeded) on the validation split's fixed episode
+list; the checkpoint with the highest SR (ties: higher SPL, then the later checkpoint) is then
+evaluated on the test split. Writes::
 
     RUN/eval/val_<ckpt>.jsonl     per-episode records of every checkpoint on val
     RUN/eval/test_<ckpt>.jsonl    per-episode records of the selected checkpoint on test
     RUN/eval/summary.json         per-checkpoint val summaries, the choice, its test summary
+
+(``val_<ckpt>.sample.jsonl`` ... ``summary.sample.json`` under ``--decode sample``.)
 
 A checkpoint already scored is not evaluated again unless ``--force``, so calling this after more
 training only scores the new checkpoints. "Already scored" means that its jsonl exists *and* its
@@ -16,7 +19,7 @@ what changed.
 ``summary.json`` records the same (``inputs``), so ``cogrnav report`` re-selects a run whose
 checkpoints or cap changed since (:func:`stale_summary`).
 
-    cogrnav eval select --run runs/cogr        (or python -m cogrnav.evaluate.select --run ...)
+    cogrnav select --run runs/cogr        (or python -m cogrnav.evaluate.select --run ...)
 """
 
 from __future__ import annotations
@@ -65,6 +68,15 @@ class SelectConfig:
     """Print only the results, warnings and errors: no progress bars."""
     threads: int | None = None
     """torch intra-op threads (None: torch default; 1 is fastest for small models on busy CPUs)."""
+    decode: Literal["greedy", "sample"] = "greedy"
+    """How every checkpoint is scored: ``greedy`` = argmax actions (VTNet's evaluation);
+    ``sample`` = actions drawn from pi(.|s) with seed ``decode_seed`` (SAVN's). Sampled records
+    are kept apart (``val_<ckpt>.sample.jsonl``)."""
+    decode_seed: int = 0
+    """Seed of the sampled actions (``--decode sample``)."""
+    also_decode: Literal["none", "greedy", "sample"] = "none"
+    """Also score the selected checkpoint on test with this decoding (``summary.json``
+    ``test_also``; never used to choose)."""
 
     def validate(self) -> None:
         """Range-check the counts (:class:`~cogrnav.errors.UsageError` naming the flag)."""
@@ -144,9 +156,21 @@ def inputs_path(records: Path) -> Path:
     return records.with_name(records.stem + ".inputs.json")
 
 
+def _decoding(decode: str, seed: int = 0) -> dict[str, Any]:
+    """The decoding as recorded: nothing for greedy (fingerprints of earlier versions stay
+    valid), the mode and its seed for sampling."""
+    return {} if decode == "greedy" else {"decode": decode, "decode_seed": int(seed)}
+
+
+def records_file(ev: Path, split: str, ckpt: Path, decode: str = "greedy") -> Path:
+    """``ev/{split}_{ckpt}.jsonl`` (greedy) or ``ev/{split}_{ckpt}.{decode}.jsonl``."""
+    tail = "" if decode == "greedy" else f".{decode}"
+    return ev / f"{split}_{ckpt.stem}{tail}.jsonl"
+
+
 def scoring_inputs(
     ckpt: Path, data: Path, split: str, eps: list[Episode], max_steps: int | None,
-    sha: str | None = None,
+    sha: str | None = None, decode: str = "greedy", decode_seed: int = 0,
 ) -> dict[str, Any]:  # fmt: skip
     """What produces the records of one scoring (compared before a records file is reused)."""
     from cogrnav.fingerprint import dataset_id, file_sha256, json_sha256
@@ -159,19 +183,21 @@ def scoring_inputs(
         **_cap(max_steps),
         "episodes": len(eps),
         "episodes_sha256": json_sha256([e.to_json() for e in eps]),
+        **_decoding(decode, decode_seed),
     }
 
 
 def _score(
     ckpt: Path, data: Path, split: str, eps: list[Episode], cfg: SelectConfig, out: Path,
-    sha: str | None = None,
+    sha: str | None = None, decode: str | None = None,
 ) -> list[dict[str, Any]]:  # fmt: skip
     from cogrnav.evaluate.runner import evaluate
     from cogrnav.fingerprint import differences, read_inputs
     from cogrnav.train.builder import resolve_device
     from cogrnav.train.policy import load_policy
 
-    want = scoring_inputs(ckpt, data, split, eps, cfg.max_steps, sha)
+    decode = decode or cfg.decode
+    want = scoring_inputs(ckpt, data, split, eps, cfg.max_steps, sha, decode, cfg.decode_seed)
     side = inputs_path(out)
     if out.is_file() and not cfg.force:
         have = read_inputs(side)
@@ -184,6 +210,7 @@ def _score(
         _note(f"re-scoring {out.parent.parent.name}/{out.parent.name}/{out.name} ({why})")
     side.unlink(missing_ok=True)  # a killed re-scoring must not leave the old fingerprint
     policy = load_policy(ckpt, resolve_device(cfg.device))
+    policy.set_decode(decode, cfg.decode_seed)
     recs = evaluate(
         data,
         split,
@@ -201,10 +228,11 @@ def _score(
 
 
 def summary_inputs(
-    data: Path, episodes: int | None, max_steps: int | None, shas: dict[str, str | None]
-) -> dict[str, Any]:
+    data: Path, episodes: int | None, max_steps: int | None, shas: dict[str, str | None],
+    decode: str = "greedy", decode_seed: int = 0,
+) -> dict[str, Any]:  # fmt: skip
     """The ``inputs`` record of ``summary.json``: every checkpoint's sha256, the dataset, the
-    requested number of episodes and the evaluation cap."""
+    requested number of episodes, the evaluation cap and (when not greedy) the decoding."""
     from cogrnav.fingerprint import dataset_id
 
     return {
@@ -212,10 +240,13 @@ def summary_inputs(
         "data": dataset_id(data),
         "episodes_requested": episodes,
         **_cap(max_steps),
+        **_decoding(decode, decode_seed),
     }
 
 
-def stale_summary(run: Path, episodes: int | None, max_steps: int | None) -> list[str]:
+def stale_summary(
+    run: Path, episodes: int | None, max_steps: int | None, decode: str = "greedy"
+) -> list[str]:
     """Why ``run/eval/summary.json`` no longer describes the run's checkpoints as
     :func:`select` with ``episodes`` / ``max_steps`` would score them (empty: still current).
 
@@ -225,15 +256,22 @@ def stale_summary(run: Path, episodes: int | None, max_steps: int | None) -> lis
     from cogrnav.train.checkpoint import list_checkpoints
 
     try:
-        summary = json.loads((Path(run) / "eval" / "summary.json").read_text())
+        summary = json.loads(summary_file(run, decode).read_text())
     except (OSError, ValueError):
-        return ["no readable eval/summary.json"]
+        return [f"no readable eval/{summary_file(run, decode).name}"]
     have = summary.get("inputs")
     if not isinstance(have, dict):
         return ["summary.json has no record of what produced it (written before fingerprints)"]
     shas = {ck.name: file_sha256(ck) for ck in list_checkpoints(Path(run))}
-    want = summary_inputs(Path(summary.get("data", "")), episodes, max_steps, shas)
+    seed = int(have.get("decode_seed", 0))
+    want = summary_inputs(Path(summary.get("data", "")), episodes, max_steps, shas, decode, seed)
     return differences(have, want)
+
+
+def summary_file(run: Path, decode: str = "greedy") -> Path:
+    """``RUN/eval/summary.json`` (greedy) or ``RUN/eval/summary.{decode}.json``."""
+    tail = "" if decode == "greedy" else f".{decode}"
+    return Path(run) / "eval" / f"summary{tail}.json"
 
 
 def _key(h: dict[str, float], frames: int) -> tuple[float, float, int]:
@@ -272,8 +310,9 @@ def select(cfg: SelectConfig) -> dict[str, Any]:
     scored: list[dict[str, Any]] = []
     for ck in ckpts:
         recs = _score(
-            ck, data, sel_split, sel_eps, cfg, ev / f"{sel_split}_{ck.stem}.jsonl", shas[ck.name]
-        )
+            ck, data, sel_split, sel_eps, cfg, records_file(ev, sel_split, ck, cfg.decode),
+            shas[ck.name],
+        )  # fmt: skip
         summ = summarize(recs)
         scored.append(
             {
@@ -289,17 +328,20 @@ def select(cfg: SelectConfig) -> dict[str, Any]:
         "run": str(run),
         "data": str(data),
         "select_split": sel_split,
+        "decode": cfg.decode,
         "episodes": len(sel_eps),
         "checkpoints": scored,
         "best_checkpoint": best["checkpoint"],
         "best_checkpoint_path": str(best_path.resolve()),
         "best_frames": best["frames"],
         "best_" + sel_split: best["headline"],
-        "inputs": summary_inputs(data, cfg.episodes, cfg.max_steps, shas),
+        "inputs": summary_inputs(
+            data, cfg.episodes, cfg.max_steps, shas, cfg.decode, cfg.decode_seed
+        ),
     }
     # Only the selected checkpoint is scored on test (reused when test also selected it).
     test_eps = fixed_episodes(data, cfg.test_split, cfg.episodes)
-    test_file = ev / f"{cfg.test_split}_{best_path.stem}.jsonl"
+    test_file = records_file(ev, cfg.test_split, best_path, cfg.decode)
     recs = _score(
         best_path, data, cfg.test_split, test_eps, cfg, test_file, shas.get(best_path.name)
     )
@@ -307,7 +349,19 @@ def select(cfg: SelectConfig) -> dict[str, Any]:
     result["test_file"] = f"eval/{test_file.name}"
     result["test"] = summarize(recs)
     result["test_headline"] = headline(result["test"])
-    write_json_atomic(ev / "summary.json", result, indent=1)
+    if cfg.also_decode not in ("none", cfg.decode):
+        also_file = records_file(ev, cfg.test_split, best_path, cfg.also_decode)
+        also = _score(
+            best_path, data, cfg.test_split, test_eps, cfg, also_file,
+            shas.get(best_path.name), cfg.also_decode,
+        )  # fmt: skip
+        result["test_also"] = {
+            "decode": cfg.also_decode,
+            "file": f"eval/{also_file.name}",
+            "summary": summarize(also),
+            "headline": headline(summarize(also)),
+        }
+    write_json_atomic(summary_file(run, cfg.decode), result, indent=1)
     return result
 
 
@@ -330,12 +384,19 @@ def main(argv: list[str] | None = None) -> int:
     from cogrnav.evaluate.metrics import print_summary
 
     h = res["best_" + res["select_split"]]
+    how = "" if cfg.decode == "greedy" else f", {cfg.decode}d actions"
     print(
-        f"best {res['best_checkpoint']} ({res['select_split']} SR {100 * h['sr']:.2f}, SPL {100 * h['spl']:.2f})"
+        f"best {res['best_checkpoint']} ({res['select_split']} SR {100 * h['sr']:.2f}, SPL {100 * h['spl']:.2f}{how})"
     )
     print_summary(
-        res["test"], title=f"{res['run']}: {res['best_checkpoint']} on {res['test_split']}"
+        res["test"], title=f"{res['run']}: {res['best_checkpoint']} on {res['test_split']}{how}"
     )
+    if "test_also" in res:
+        a = res["test_also"]
+        print_summary(
+            a["summary"],
+            title=f"{res['run']}: the same checkpoint on {res['test_split']}, {a['decode']} actions",
+        )
     return 0
 
 

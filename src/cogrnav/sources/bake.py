@@ -47,7 +47,7 @@ class BakeConfig:
 
     out: Path = Path("data/smoke")
     """Dataset root to write (created if missing; an existing one is resumed)."""
-    preset: Literal["smoke", "quick", "paper"] = "smoke"
+    preset: Literal["smoke", "quick", "study", "paper"] = "smoke"
     """Named scene set + settings (see PRESETS); explicit flags below override it."""
     source: Literal["synthetic", "ai2thor", "lineage"] = "synthetic"
     """Where views come from: the embedded world, the real AI2-THOR (needs its Unity build), or
@@ -142,6 +142,17 @@ PRESETS: dict[str, Preset] = {
         "quick",
         {"train": 2, "val": 1, "test": 1},
     ),
+    # The commonsense study's world (`cogrnav study`): the paper's scenes (all 120 rooms with the
+    # lineage split; `--family robothor`: the 75 apartments) with quick's CPU perception (224 px,
+    # oracle detections, the self-pretrained ResNet-18), so it bakes on 2 cores.
+    "study": Preset(
+        "ithor",
+        _ithor_subset({"train": 20, "val": 5, "test": 5}),
+        224,
+        "oracle",
+        "quick",
+        {"train": 20, "val": 5, "test": 5},
+    ),
     # The paper's setup: all 120 rooms (and, separately, the 75 apartments).
     "paper": Preset(
         "ithor",
@@ -186,7 +197,7 @@ def resolve(cfg: BakeConfig) -> list[tuple[Path, str, dict[str, list[str]], int]
         elif fam == "robothor":
             splits = (
                 robothor_splits()
-                if cfg.preset == "paper"
+                if cfg.preset in ("paper", "study")
                 else {
                     "train": robothor_scene_names("train")[: 2 if cfg.preset == "smoke" else 10],
                     "val": robothor_scene_names("val")[:1],

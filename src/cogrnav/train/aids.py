@@ -24,6 +24,7 @@ AID_KEYS: tuple[str, ...] = (
     "glove",
     "lr",
     "teacher_select",
+    "eval_decode",
 )
 """The recorded aids, in footnote order."""
 
@@ -97,6 +98,7 @@ def run_aids(
         "lr": float(cfg.lr),
         # PR's stage 2: how its teacher was chosen (val / test as the paper / last checkpoint)
         "teacher_select": cfg.teacher_select if cfg.teacher is not None else None,
+        "eval_decode": str(getattr(cfg, "eval_decode", "greedy")),
     }
 
 
@@ -139,6 +141,12 @@ def _text(key: str, value: Any, aids: Mapping[str, Any]) -> str:
             "last": "last checkpoint",
         }
         return f"PR teacher: {how.get(str(value), value)}"
+    if key == "eval_decode":
+        return (
+            "evaluation: SAMPLED actions from pi(.|s) (SAVN's protocol)"
+            if value == "sample"
+            else "evaluation: greedy (argmax) actions"
+        )
     return f"{key}: {value}"
 
 
@@ -157,7 +165,9 @@ def aids_footnote(aids: Sequence[Mapping[str, Any]]) -> str:
         else:
             aids_k = list(aids)
         for a in aids_k:
-            if key not in a:
+            if key == "eval_decode" and key not in a:
+                t = _text(key, "greedy", a)  # before the option existed every run was greedy
+            elif key not in a:
                 t = f"{key}: not recorded"
             else:
                 t = _text(key, a[key], a)

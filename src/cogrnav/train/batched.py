@@ -22,6 +22,7 @@ same seed, single process).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from pathlib import Path
@@ -292,6 +293,12 @@ class BatchedTrainer:
 
     # -- one update ---------------------------------------------------------------------------------
 
+    def _budget_done(self) -> float:
+        """Share of the budget spent before this update (frames, or episodes)."""
+        if self.cfg.total_episodes is not None:
+            return self.episodes / max(1, self.cfg.total_episodes)
+        return self.frames / max(1, self.cfg.total_frames)
+
     def rollout_and_update(self) -> dict[str, float]:
         """Collect ``rollout`` steps from every env, then one gradient step on Eq. (10)."""
         cfg = self.cfg
@@ -308,6 +315,10 @@ class BatchedTrainer:
             cfg.imitation_frames <= 0 or self.frames < cfg.imitation_frames
         )
         expert_t: list[Tensor] = []
+        weights = self.weights
+        if imitate and cfg.imitation_decay and cfg.imitation_frames > 0:
+            frac = max(0.0, 1.0 - self.frames / cfg.imitation_frames)
+            weights = dataclasses.replace(weights, imitation=cfg.imitation_coef * frac)
         timer = self.timer
         timer.lap("other")
         # One autocast region for the whole rollout: the bf16 copies of the weights are made
@@ -359,7 +370,7 @@ class BatchedTrainer:
             torch.stack(rewards_t),
             torch.stack(dones_t),
             bootstrap,
-            self.weights,
+            weights,
             gamma=cfg.gamma,
             gae_lambda=cfg.gae_lambda,
             teacher_logits=torch.stack(teacher_t) if teacher_t else None,
@@ -373,6 +384,11 @@ class BatchedTrainer:
         stats = terms.as_floats()
         # Checked after backward so every rank reaches the same verdict (DDP averaged the grads).
         check_finite(self.updates, self.frames, self.last_ckpt, grad_norm=grad_norm, **stats)
+        if cfg.lr_schedule == "linear":
+            lr = cfg.lr * max(0.0, 1.0 - self._budget_done())
+            for group in self.optimizer.param_groups:
+                group["lr"] = lr
+            stats["lr"] = lr
         self.optimizer.step()
         timer.lap("optimizer")
         stats["grad_norm"] = grad_norm

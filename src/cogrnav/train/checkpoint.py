@@ -13,6 +13,7 @@ intact and never a truncated file under a checkpoint name.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import random
 import re
@@ -142,8 +143,8 @@ def from_json_state(s: str) -> Any:
 def resolve_checkpoint(path: Path, prefer: str = "selected") -> Path:
     """A checkpoint file from a file or a run folder.
 
-    For a run folder: the checkpoint chosen by ``cogrnav eval``'s selection
-    (``eval/summary.json`` ``best``) when ``prefer == "selected"`` and it exists, else the latest.
+    For a run folder: the checkpoint chosen by ``cogrnav select`` (``eval/summary.json``
+    ``best``, ``summary.sample.json`` for a run scored with sampled actions) when ``prefer == "selected"`` and it exists, else the latest.
     """
     path = Path(path)
     if path.is_file():
@@ -151,7 +152,13 @@ def resolve_checkpoint(path: Path, prefer: str = "selected") -> Path:
     if not path.is_dir():
         raise FileNotFoundError(f"{path}: neither a checkpoint file nor a run folder")
     if prefer == "selected":
-        summary = path / "eval" / "summary.json"
+        # The run's own decoding's selection (config.json ``eval_decode``; greedy by default).
+        decode = "greedy"
+        with contextlib.suppress(OSError, ValueError, AttributeError):
+            decode = str(json.loads((path / "config.json").read_text()).get("eval_decode", decode))
+        summary = (
+            path / "eval" / ("summary.json" if decode == "greedy" else f"summary.{decode}.json")
+        )
         if summary.is_file():
             best = json.loads(summary.read_text()).get("best_checkpoint")
             if best:

@@ -140,6 +140,11 @@ class TrainConfig:
     lr: float = 1e-4
     """Adam learning rate (paper §IV-A: 1e-4)."""
 
+    lr_schedule: Literal["constant", "linear"] = "constant"
+    """``constant`` = ``lr`` throughout (the paper); ``linear`` = annealed linearly from ``lr``
+    to 0 over the budget (frames, or episodes with ``total_episodes``), as PPO/A2C codebases do,
+    so late updates cannot undo a working policy. Batched trainer only."""
+
     gamma: float = 0.99
     """Discount factor."""
 
@@ -167,6 +172,11 @@ class TrainConfig:
     imitation_frames: int = 0
     """Apply the imitation term during the first this many frames only (0 with a positive
     ``imitation_coef`` = the whole run); afterwards the loss is Eq. (10) unchanged."""
+
+    imitation_decay: bool = False
+    """With ``imitation_frames`` > 0: the imitation weight falls linearly from
+    ``imitation_coef`` to 0 at ``imitation_frames`` instead of stopping at once (a smooth
+    hand-over from imitation to Eq. (10))."""
 
     grad_clip: float = 50.0
     """Clip the global gradient norm to this value (<= 0 disables)."""
@@ -222,6 +232,15 @@ class TrainConfig:
     eval_max_steps: int | None = None
     """Evaluation episode cap (None: the evaluation runner's default per family/room)."""
 
+    eval_decode: Literal["greedy", "sample"] = "greedy"
+    """How checkpoints are scored (selection, PR's teacher choice, test): ``greedy`` = argmax
+    actions (VTNet's evaluation); ``sample`` = actions drawn from pi(.|s), seeded (SAVN's).
+    docs/paper-mapping.md, "Decoding at evaluation"."""
+
+    eval_also_decode: Literal["none", "greedy", "sample"] = "none"
+    """Also score the selected checkpoint on test with this decoding (reported beside the
+    main one; never used to choose)."""
+
     progress: bool = True
     """Show the progress bar on stderr (tqdm: frames, frames/s, episodes, SR, SPL, ETA);
     ``--no-progress`` hides it."""
@@ -256,6 +275,11 @@ class TrainConfig:
             raise UsageError("TrainConfig.data: pass --data DIR, the offline dataset root")
         if self.trainer not in ("batched", "a3c"):
             raise UsageError(f"TrainConfig.trainer={self.trainer!r}: use 'batched' or 'a3c'")
+        if self.trainer == "a3c" and self.lr_schedule != "constant":
+            raise UsageError(
+                f"TrainConfig.lr_schedule={self.lr_schedule!r} is supported by the batched "
+                "trainer only; pass --lr-schedule constant with --trainer a3c"
+            )
         if self.trainer == "a3c" and self.imitation_coef > 0:
             raise UsageError(
                 "TrainConfig.imitation_coef > 0 is supported by the batched trainer only; "

@@ -292,6 +292,7 @@ def choose_teacher(stage1: Path, how: str, cfg: TrainConfig) -> Path:
             episodes=cfg.eval_episodes,
             max_steps=cfg.eval_max_steps,
             select_split="val" if how == "val" else "test",
+            decode=cfg.eval_decode,
             device=cfg.device,
             progress=cfg.progress,
             threads=cfg.threads,

@@ -1,4 +1,8 @@
-"""A trained agent as a greedy policy: ``load_policy(path).act(obs_batch, done_mask)``.
+"""A trained agent as a policy: ``load_policy(path).act(obs_batch, done_mask)``.
+
+Greedy (argmax) by default, as the VTNet lineage evaluates; ``decode="sample"`` draws actions
+from pi(.|s) with a seeded generator instead, as SAVN's evaluation does (docs/paper-mapping.md,
+"Decoding at evaluation").
 
 Used by the evaluation runner, the checkpoint selection, PR (the frozen teacher) and the
 deployment runtime. The network is rebuilt from the ``model_build`` record stored in the
@@ -60,7 +64,8 @@ def obs_to_torch(obs: Mapping[str, Any], device: torch.device) -> dict[str, Tens
 
 
 class Policy:
-    """Greedy (argmax) actions for a batch of B envs, carrying the LSTM state across steps.
+    """Actions for a batch of B envs, carrying the LSTM state across steps: greedy (argmax) by
+    default, sampled from pi(.|s) after :meth:`set_decode` ``("sample", seed)``.
 
     ``act(obs, done_mask)``: ``obs`` is the env's observation batch (dict of (B, ...) arrays);
     ``done_mask`` (B,) bool marks envs whose previous episode just ended (so ``obs`` starts a new
@@ -86,6 +91,19 @@ class Policy:
         self.amp = amp  # autocast dtype (None: float32, the reference evaluation)
         self.store: Any = None
         self.env: Any = None
+        self.decode = "greedy"
+        self._gen: torch.Generator | None = None
+
+    def set_decode(self, decode: str, seed: int = 0) -> None:
+        """``greedy`` (argmax) or ``sample`` (a draw from pi(.|s), reproducible from ``seed``:
+        the same checkpoint, episode list, batch size and seed give the same records)."""
+        if decode not in ("greedy", "sample"):
+            raise ValueError(f"Policy decode must be 'greedy' or 'sample', got {decode!r}")
+        self.decode = decode
+        self._gen = None
+        if decode == "sample":
+            self._gen = torch.Generator(device=self.device)
+            self._gen.manual_seed(int(seed))
 
     def bind(self, env: Any) -> None:
         """Attach to a batched env; in ``indices`` mode gather its scenes' resident features."""
@@ -170,8 +188,14 @@ class Policy:
     def act(
         self, obs: Mapping[str, Any], done_mask: np.ndarray | Tensor | None = None
     ) -> np.ndarray:
-        """Greedy actions (B,) int64 (paper §IV-A: evaluation uses argmax)."""
-        return self.logits(obs, done_mask).argmax(-1).cpu().numpy().astype(np.int64)
+        """Actions (B,) int64: argmax (VTNet's evaluation; the paper does not say), or a draw
+        from pi(.|s) under ``decode="sample"`` (SAVN's evaluation)."""
+        logits = self.logits(obs, done_mask)
+        if self.decode == "sample":
+            probs = torch.softmax(logits.float(), -1)
+            a = torch.multinomial(probs, 1, generator=self._gen).squeeze(-1)
+            return a.cpu().numpy().astype(np.int64)
+        return logits.argmax(-1).cpu().numpy().astype(np.int64)
 
     __call__ = act
 

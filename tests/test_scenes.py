@@ -274,8 +274,39 @@ def test_fig1_shift_moves_laptops_to_beds(ithor_scenes: dict[str, Scene]) -> Non
     assert phones_fig1 > phones + 8
 
 
+def test_inverted_shift_moves_laptops_off_their_usual_receptacles(
+    ithor_scenes: dict[str, Scene],
+) -> None:
+    names = ithor_scene_names("LivingRoom") + ithor_scene_names("Bedroom")
+    base = [ithor_scenes[n] for n in names]
+    inv = [generate(n, shift="inverted") for n in names]
+    usual = max(("Desk", "Bed", "Sofa", "DiningTable", "CoffeeTable"),
+                key=lambda r: _laptops_on(base, r))  # fmt: skip
+    assert _laptops_on(inv, usual) < _laptops_on(base, usual) - 0.1
+    # ... and rare places become common (side tables: none of 60 laptops before).
+    assert _laptops_on(inv, "SideTable") > _laptops_on(base, "SideTable") + 0.15
+    for a, b in zip(base, inv, strict=True):  # furniture unchanged
+        assert a.reachable == b.reachable
+
+
+def test_inverted_rooms_shift_moves_small_objects_to_other_room_types() -> None:
+    def kitchen_share(shift: str | None) -> float:
+        n = k = 0
+        for name in ("Test_1_1", "Test_2_1", "Test_3_1", "Test_4_1"):
+            sc = generate(name, shift=shift)
+            for o in sc.objects:
+                if o.type in ("Apple", "SprayBottle", "Mug"):  # kitchen objects in AI2-THOR
+                    n += 1
+                    x, z = o.center[0], o.center[2]
+                    k += any(r.room_type == "Kitchen" and r.x0 <= x <= r.x1 and r.z0 <= z <= r.z1
+                             for r in sc.rooms)  # fmt: skip
+        return k / max(n, 1)
+
+    assert kitchen_share(None) > 0.7 and kitchen_share("inverted_rooms") < 0.4
+
+
 def test_shift_registry() -> None:
-    assert {"fig1", "uniform"} <= set(SHIFTS)
+    assert {"fig1", "uniform", "inverted"} <= set(SHIFTS)
     for s in SHIFTS.values():
         assert s.description
     assert SHIFTS["fig1"].factor("Laptop", "Bed") > 1 > SHIFTS["fig1"].factor("Laptop", "Desk")

@@ -269,6 +269,15 @@ def test_study_core_then_priors_reuse_and_score_the_whole_test_list(
         meta = json.loads((runs / row / "pr.json").read_text())
         assert meta["shared_stage1"] and meta["teacher"] == teacher
         assert json.loads((runs / row / "stage2" / "config.json").read_text())["teacher"] == teacher
+    # Another stage-1 training (here: another budget) is not shared.
+    import dataclasses
+
+    from cogrnav.pipeline import shared_teacher
+    from cogrnav.train.config import TrainConfig
+
+    s1 = TrainConfig.load(runs / "pr_s0" / "stage1" / "config.json")
+    assert shared_teacher(runs / "pr_s0", s1) == Path(teacher)
+    assert shared_teacher(runs / "pr_s0", dataclasses.replace(s1, total_frames=999)) is None
     rec = json.loads((out / "report" / "report.json").read_text())
     assert {"real prior > shuffled prior (Table III, COGR+TVD+PR)",
             "real prior > zero (uniform) prior (Table III, COGR+TVD+PR)"} <= {

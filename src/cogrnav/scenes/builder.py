@@ -591,6 +591,8 @@ class SmallObjectPlacer:
             base += s.extra_receptacles.get(table.canonical(rec.type), {}).get(child, 0.0)
             if s.uniform:
                 return affinity if base > 0 else 0.0
+            if s.invert and base > 0 and child != "Television":
+                base = 1.0 / base
             base *= s.factor(child, table.canonical(rec.type))
         return base * affinity
 

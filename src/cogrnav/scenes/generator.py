@@ -251,6 +251,8 @@ def _affinity(b: Builder, t: str, rooms: list[str], sh: Shift | None = None) -> 
             out[r] = max(table.room_frequency("LivingRoom", t), table.room_frequency("Bedroom", t))
         else:
             out[r] = table.room_frequency(rt, t)
+    if sh is not None and sh.invert_rooms:
+        out = {r: max(0.0, 1.0 - min(1.0, v)) for r, v in out.items()}
     if not any(v > 0 for v in out.values()):
         out = dict.fromkeys(rooms, 1.0)
     return out

@@ -9,8 +9,9 @@ changes.
 
 A shift multiplies ProcTHOR's p(child | receptacle) by per-(child, receptacle) factors
 (``receptacle_scale``), can override the presence probability of a child type per room type
-(``presence``), and ``uniform=True`` drops the co-occurrence entirely (every receptacle with a
-free top that may hold the type in AI2-THOR at all is equally likely).
+(``presence``), ``uniform=True`` drops the co-occurrence entirely (every receptacle with a
+free top that may hold the type in AI2-THOR at all is equally likely), and ``invert=True``
+turns it upside down (weight 1 / p: the receptacle a type is rarest on becomes its likeliest).
 """
 
 from __future__ import annotations
@@ -31,6 +32,13 @@ class Shift:
     """receptacle type -> child type -> p for pairs the training distribution never has."""
     uniform: bool = False
     """Ignore the co-occurrence table: any allowed receptacle is equally likely."""
+    invert: bool = False
+    """Invert the co-occurrence table: weight 1 / p(child | receptacle) over the receptacles that
+    may hold the child at all, so training co-occurrence points the wrong way for every small
+    object."""
+    invert_rooms: bool = False
+    """In multi-room scenes (the apartments), put each small object in a room with weight
+    1 - f(room type, child) instead of f, its AI2-THOR room frequency: mugs leave the kitchen."""
 
     def factor(self, child: str, receptacle: str) -> float:
         return self.receptacle_scale.get(child, {}).get(receptacle, 1.0)
@@ -75,6 +83,24 @@ SHIFTS: dict[str, Shift] = {
             "those that hold its type anywhere in AI2-THOR (room presence unchanged)."
         ),
         uniform=True,
+    ),
+    "inverted": Shift(
+        description=(
+            "Co-occurrence upside down: each small object goes to a receptacle with weight "
+            "1 / p(child | receptacle) among those that hold its type anywhere in AI2-THOR, so "
+            "its usual places become its rarest (room presence unchanged). A stronger shift than "
+            "fig1: it moves every small target type, not five."
+        ),
+        invert=True,
+    ),
+    "inverted_rooms": Shift(
+        description=(
+            "inverted, and in multi-room scenes each small object also goes to a room with "
+            "weight 1 - f (f: its AI2-THOR room frequency), so it usually leaves the room type "
+            "it belongs to (a mug in the bedroom). Single rooms: the same as inverted."
+        ),
+        invert=True,
+        invert_rooms=True,
     ),
 }
 

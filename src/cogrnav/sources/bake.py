@@ -119,6 +119,9 @@ def _ithor_subset(
     return out
 
 
+LINEAGE = {"train": 20, "val": 5, "test": 5}
+"""AI2-Thor scenes per room type and split in the paper (§IV-A) and the lineage."""
+
 PRESETS: dict[str, Preset] = {
     # A kitchen and a bathroom to train on, one bathroom each for val and test: seconds to bake.
     # (Bathroom 21 is val and 26 test under both split schemes.)
@@ -145,23 +148,9 @@ PRESETS: dict[str, Preset] = {
     # The commonsense study's world (`cogrnav study`): the paper's scenes (all 120 rooms with the
     # lineage split; `--family robothor`: the 75 apartments) with quick's CPU perception (224 px,
     # oracle detections, the self-pretrained ResNet-18), so it bakes on 2 cores.
-    "study": Preset(
-        "ithor",
-        _ithor_subset({"train": 20, "val": 5, "test": 5}),
-        224,
-        "oracle",
-        "quick",
-        {"train": 20, "val": 5, "test": 5},
-    ),
+    "study": Preset("ithor", _ithor_subset(LINEAGE), 224, "oracle", "quick", LINEAGE),
     # The paper's setup: all 120 rooms (and, separately, the 75 apartments).
-    "paper": Preset(
-        "ithor",
-        _ithor_subset({"train": 20, "val": 5, "test": 5}),
-        300,
-        "detr",
-        "paper",
-        {"train": 20, "val": 5, "test": 5},
-    ),
+    "paper": Preset("ithor", _ithor_subset(LINEAGE), 300, "detr", "paper", LINEAGE),
 }
 
 

@@ -179,22 +179,22 @@ def _host() -> str:
 
 def load_run(run: Path, cfg: ReportConfig) -> RunResult | None:
     """Read (scoring first if needed) one run; None when it has no checkpoint."""
-    from cogrnav.evaluate.select import SelectConfig, select, stale_summary
+    from cogrnav.evaluate.select import SelectConfig, select, stale_summary, summary_file
     from cogrnav.train.aids import aids_of_run
     from cogrnav.train.config import TrainConfig
 
     info = json.loads((run / "run.json").read_text())
     tcfg = TrainConfig.load(run / "config.json")
     decode = cfg.decode or tcfg.eval_decode
-    summary_path = run / "eval" / "summary.json"
-    if decode != "greedy":  # kept apart: a greedy summary stays valid beside it
-        summary_path = run / "eval" / f"summary.{decode}.json"
+    summary_path = summary_file(run, decode)  # sampled apart: a greedy one stays valid beside it
     stale: list[str] = []
     if summary_path.is_file() and cfg.score_missing and (run / "checkpoints").is_dir():
         # Reuse a selection only while the checkpoints and the evaluation cap are unchanged.
         stale = stale_summary(run, tcfg.eval_episodes, tcfg.eval_max_steps, decode)
         if stale:
-            log.warning(f"re-selecting {run}: eval/summary.json is stale ({'; '.join(stale)})")
+            log.warning(
+                f"re-selecting {run}: eval/{summary_path.name} is stale ({'; '.join(stale)})"
+            )
         elif tcfg.eval_also_decode not in ("none", decode) and "test_also" not in json.loads(
             summary_path.read_text()
         ):

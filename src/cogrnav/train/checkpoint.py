@@ -156,9 +156,9 @@ def resolve_checkpoint(path: Path, prefer: str = "selected") -> Path:
         decode = "greedy"
         with contextlib.suppress(OSError, ValueError, AttributeError):
             decode = str(json.loads((path / "config.json").read_text()).get("eval_decode", decode))
-        summary = (
-            path / "eval" / ("summary.json" if decode == "greedy" else f"summary.{decode}.json")
-        )
+        from cogrnav.evaluate.select import summary_file
+
+        summary = summary_file(path, decode)
         if summary.is_file():
             best = json.loads(summary.read_text()).get("best_checkpoint")
             if best:

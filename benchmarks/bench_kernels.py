@@ -5,6 +5,9 @@
 * the visual 1x1 projection (B = 128 maps of 512 x 7 x 7 -> 64): ``nn.Conv2d`` in fp32, the same
   as one matmul over channels-last pixels in fp32 and in bf16 (``cogrnav.models.init.pointwise``);
 * Adam on the paper-size COGR+TVD (3.9M parameters): foreach vs fused;
+* TVD's masked attention core (B = 64, 4 heads, 49 queries x 22 keys), forward + backward under
+  bf16 autocast: the generic ``masked_softmax`` on bf16 logits (the code before), the same in
+  float32, and ``MaskedMultiheadAttention``'s fused float32 key bias;
 * with ``--compile``: the quick-size COGR+TVD training step (64 envs, a 5-step rollout under bf16
   autocast, backward, fused Adam) eager vs ``torch.compile``, and the compilation time.
 """
@@ -69,6 +72,44 @@ def main(argv: list[str] | None = None) -> int:
                 ("matmul channels-last bf16", _ms(lambda: pointwise(conv16, cl16), cfg.repeats)),
             ],
         )
+
+    from cogrnav.models.graph import masked_softmax
+
+    def bf16_softmax(logits: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        # masked_softmax as it was: expanded mask, softmax in the logits' dtype (bf16 here).
+        mask = mask.expand_as(logits)
+        filled = logits.masked_fill(~mask, torch.finfo(logits.dtype).min)
+        return torch.softmax(filled, dim=-1) * mask.to(logits.dtype)
+
+    gen = torch.Generator().manual_seed(0)
+    qa = torch.randn(64, 4, 49, 16, generator=gen, requires_grad=True)
+    ka = torch.randn(64, 4, 22, 16, generator=gen, requires_grad=True)
+    va = torch.randn(64, 4, 22, 16, generator=gen, requires_grad=True)
+    keys = torch.rand(64, 22, generator=gen) < 0.5
+
+    def attention(kind: str) -> None:
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            logits = qa @ ka.transpose(-1, -2)
+            if kind == "fused":
+                bias = torch.zeros(64, 22).masked_fill(~keys, -1.7e38)[:, None, None, :]
+                w = torch.softmax(torch.add(bias, logits, alpha=0.25), dim=-1).to(va.dtype)
+                ctx = w @ (va * keys[:, None, :, None].to(va.dtype))
+            else:
+                f = bf16_softmax if kind == "bf16" else masked_softmax
+                ctx = f(logits * 0.25, keys[:, None, None, :]) @ va
+        ctx.float().sum().backward()
+
+    rows(
+        "TVD attention fwd+bwd, B=64",
+        [
+            (name, _ms(lambda k=kind: attention(k), cfg.repeats))
+            for name, kind in (
+                ("masked_softmax, bf16 (before)", "bf16"),
+                ("masked_softmax, float32", "fp32"),
+                ("fused float32 key bias (now)", "fused"),
+            )
+        ],
+    )
 
     big = build_agent(
         ModelConfig.preset("cogr_tvd"), torch.rand(22, 22), torch.randn(22, 50), torch.arange(22)

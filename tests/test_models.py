@@ -236,6 +236,31 @@ def test_masked_mha_matches_torch_mha() -> None:
     torch.testing.assert_close(ours(q, kv, mask), expected, atol=1e-5, rtol=1e-4)
 
 
+def test_masked_mha_all_masked_and_bf16() -> None:
+    """The fused key-bias path: an all-masked sample gives exactly the output bias (and finite
+    gradients); under bf16 autocast the output stays close to float32's, with the softmax in
+    float32 (masked keys still get exactly zero weight)."""
+    ours = MaskedMultiheadAttention(64, 64, heads=4)
+    q = torch.randn(4, 49, 64, requires_grad=True)
+    kv = torch.randn(4, 10, 64, requires_grad=True)
+    mask = torch.rand(4, 10) < 0.6
+    mask[:3, 0] = True
+    mask[3] = False
+    out = ours(q, kv, mask)
+    torch.testing.assert_close(out[3], ours.out.bias.expand(49, 64), atol=0, rtol=0)
+    out.sum().backward()
+    assert q.grad is not None and kv.grad is not None
+    assert torch.isfinite(q.grad).all() and torch.isfinite(kv.grad).all()
+    assert kv.grad[~mask].abs().max() == 0  # masked keys receive no gradient
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        low = ours(q, kv, mask)
+    assert low.dtype == torch.bfloat16
+    torch.testing.assert_close(low.float(), out, atol=0.05, rtol=0.05)
+    noisy = kv + torch.randn_like(kv) * (~mask)[..., None]
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        torch.testing.assert_close(ours(q, noisy, mask), low, atol=0, rtol=0)
+
+
 # -- agents -------------------------------------------------------------------------------------
 
 

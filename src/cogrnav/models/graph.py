@@ -29,9 +29,12 @@ def masked_softmax(logits: Tensor, mask: Tensor, dim: int = -1) -> Tensor:
     keeps fully masked rows finite (uniform before the final multiply, zero after), so neither the
     forward nor the backward pass produces NaN.
     """
-    mask = mask.expand_as(logits)
-    filled = logits.masked_fill(~mask, torch.finfo(logits.dtype).min)
-    return torch.softmax(filled, dim=dim) * mask.to(logits.dtype)
+    # bf16/fp16 logits are softmaxed in float32: besides the precision, torch's CPU softmax is
+    # ~3x slower in bf16 than in float32 on these rows of ~22 (benchmarks/bench_kernels.py).
+    # The mask broadcasts instead of being expanded: no logits-sized bool temporaries.
+    x = logits.float() if logits.dtype in (torch.bfloat16, torch.float16) else logits
+    filled = x.masked_fill(~mask, torch.finfo(x.dtype).min)
+    return (torch.softmax(filled, dim=dim) * mask).to(logits.dtype)
 
 
 def project_to_hyperplane(v: Tensor, w: Tensor) -> Tensor:

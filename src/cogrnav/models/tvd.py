@@ -7,8 +7,11 @@ import math
 import torch
 from torch import Tensor, nn
 
-from cogrnav.models.graph import masked_softmax
 from cogrnav.models.init import orthogonal_init, pointwise
+
+# Additive logit for a masked key: half float32's minimum, so adding a logit never overflows to
+# -inf (an all-masked row stays finite and uniform; its values are zeroed).
+_MASKED = torch.finfo(torch.float32).min / 2
 
 
 def sinusoidal_2d(channels: int, height: int, width: int, temperature: float = 10000.0) -> Tensor:
@@ -52,6 +55,7 @@ class MaskedMultiheadAttention(nn.Module):
             raise ValueError(f"MaskedMultiheadAttention: heads={heads} must divide dim={dim}")
         self.heads = heads
         self.head_dim = dim // heads
+        self.scale = 1.0 / math.sqrt(self.head_dim)
         self.q = orthogonal_init(nn.Linear(dim, dim))
         self.k = orthogonal_init(nn.Linear(kv_dim, dim))
         self.v = orthogonal_init(nn.Linear(kv_dim, dim))
@@ -66,9 +70,17 @@ class MaskedMultiheadAttention(nn.Module):
         q = self.q(query).view(b, length, self.heads, self.head_dim).transpose(1, 2)  # (B,h,L,d)
         k = self.k(memory).view(b, n, self.heads, self.head_dim).transpose(1, 2)  # (B,h,N,d)
         v = self.v(memory).view(b, n, self.heads, self.head_dim).transpose(1, 2)  # (B,h,N,d)
-        logits = q @ k.transpose(-1, -2) / math.sqrt(self.head_dim)  # (B, h, L, N)
-        attn = masked_softmax(logits, memory_mask[:, None, None, :], dim=-1)
-        ctx = self.dropout(attn) @ v  # (B, h, L, d)
+        # The softmax of masked_softmax, fused for a key-only mask (the profile's largest
+        # elementwise cost: logits are B x h x 49 x N): one add of a float32 key bias both scales
+        # and masks (and leaves bf16, whose CPU softmax is ~3x slower); zeroing masked values
+        # instead of masked weights makes an all-masked sample's context exactly 0, since a
+        # partly masked row already gives masked keys exactly 0 weight (exp underflows).
+        keep = memory_mask[:, None, :, None]  # (B, 1, N, 1)
+        bias = torch.zeros(memory_mask.shape, dtype=torch.float32, device=query.device)
+        bias = bias.masked_fill(~memory_mask, _MASKED)[:, None, None, :]  # (B, 1, 1, N)
+        logits = q @ k.transpose(-1, -2)  # (B, h, L, N)
+        attn = torch.softmax(torch.add(bias, logits, alpha=self.scale), dim=-1).to(v.dtype)
+        ctx = self.dropout(attn) @ (v * keep.to(v.dtype))  # (B, h, L, d)
         return self.out(ctx.transpose(1, 2).reshape(b, length, -1))
 
 

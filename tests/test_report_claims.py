@@ -16,7 +16,9 @@ from cogrnav.evaluate.report import (
     claims_markdown,
     model_name,
     paired_difference,
+    shared_lineage,
     stratified_bootstrap,
+    teacher_run,
     verdict,
 )
 
@@ -119,6 +121,54 @@ def test_pairing_uses_shared_episodes_and_falls_back() -> None:
     assert paired_difference([], [40.0]) is None
 
 
+def test_seed_pairs_cancel_a_shared_teacher() -> None:
+    """Two rows whose seed i share a teacher: seed-level quality (here 20 / 50 / 80 % SR) moves
+    both rows together. Resampling the seeds independently sees that spread as noise; resampling
+    them as pairs leaves only the +10 points each student adds over its partner."""
+    rng = np.random.default_rng(3)
+    a, b = [], []
+    for p in (0.2, 0.5, 0.8):
+        base = rate(rng, p, n=100)
+        b.append(table(base))
+        a.append(table({room: [1.0 if i % 10 == 0 else v for i, v in enumerate(vs)]
+                        for room, vs in base.items()}))  # fmt: skip
+    pairs = [(0, 0), (1, 1), (2, 2)]
+    indep = paired_difference(a, b)
+    paired = paired_difference(a, b, seed_pairs=pairs)
+    assert indep is not None and paired is not None and paired.seed_paired
+    assert not indep.seed_paired and paired.mean == pytest.approx(indep.mean)
+    assert 0 < paired.mean < 10
+    assert width(paired.interval) < 0.25 * width(indep.interval)
+    assert verdict(paired.mean, *paired.interval) == "holds"
+    assert verdict(indep.mean, *indep.interval) == "not significant"
+    # Shuffled partners are still pairs (the order of the runs does not matter)...
+    assert paired_difference(a, b[::-1], seed_pairs=[(0, 2), (1, 1), (2, 0)]) == paired
+    # ...but pairs that miss a seed, or repeat one, are not used.
+    for bad in ([(0, 0), (1, 1)], [(0, 0), (1, 1), (1, 2)], []):
+        d = paired_difference(a, b, seed_pairs=bad)
+        assert d is not None and not d.seed_paired and d.interval == indep.interval
+
+
+def test_shared_lineage_pairs_students_and_teachers(tmp_path: Path) -> None:
+    def r(name: str, variant: str, pr: bool, teacher: Path | None) -> RunResult:
+        x = run(tmp_path, variant, pr, 0, 0.5)
+        x.path = (tmp_path / name).resolve()
+        x.teacher_run = teacher
+        return x
+
+    t = [tmp_path / f"pr_s{i}" / "stage1" for i in range(3)]
+    assert teacher_run(t[0] / "checkpoints" / "ckpt_000000000100.pt") == t[0].resolve()
+    assert teacher_run(t[0]) == t[0].resolve() and teacher_run(None) is None
+    teachers = [r(f"pr_s{i}/stage1", "gal_tvd", False, None) for i in range(3)]
+    main = [r(f"pr_s{i}/stage2", "cogr_tvd", True, t[i].resolve()) for i in range(3)]
+    shuffled = [r(f"pr_shuffled_s{i}/stage2", "cogr_tvd", True, t[i].resolve()) for i in (2, 0, 1)]
+    assert shared_lineage(main, shuffled) == [(0, 1), (1, 2), (2, 0)]
+    assert shared_lineage(main, teachers) == [(0, 0), (1, 1), (2, 2)]
+    plain = [r(f"cogr_tvd_s{i}", "cogr_tvd", False, None) for i in range(3)]
+    assert shared_lineage(main, plain) is None  # independent runs: nothing is shared
+    assert shared_lineage(main, shuffled[:2]) is None  # every seed needs its partner
+
+
 # -- claims from scored runs ---------------------------------------------------------------------
 
 
@@ -202,6 +252,24 @@ def test_claims_from_runs(tmp_path: Path) -> None:
     assert f"[{c['lo']:+.2f}, {c['hi']:+.2f}]: **holds**" in line
     assert "paired over 120 episodes" in line
     assert len([ln for ln in md.splitlines() if ln.startswith("- ")]) == 6
+
+
+def test_claims_pair_seeds_that_share_teachers(tmp_path: Path) -> None:
+    runs = scored_runs(tmp_path)
+    teachers = {r.seed: r.path.resolve() for r in runs if r.model == "GAL+TVD"}
+    for r in runs:
+        if r.pr:
+            r.teacher_run = teachers[r.seed]
+    got = {c["claim"]: c for c in build_claims(runs)}
+    for name in ("COGR+TVD+PR > GAL+TVD teacher (Table II)",
+                 "real prior > shuffled prior (Table III, COGR+TVD+PR)",
+                 "real prior > zero (uniform) prior (Table III, COGR+TVD+PR)"):  # fmt: skip
+        assert got[name]["seed_paired"], name
+    assert not got["COGR+TVD+PR > COGR+TVD (Table II)"]["seed_paired"]
+    assert not got["COGR > Baseline (Table I row 2)"]["seed_paired"]
+    md = claims_markdown(list(got.values()))
+    line = next(ln for ln in md.splitlines() if "GAL+TVD teacher" in ln)
+    assert "and over seeds (the rows share teachers)" in line
 
 
 def test_claims_need_both_rows(tmp_path: Path) -> None:

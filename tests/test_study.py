@@ -238,7 +238,8 @@ def test_study_core_then_priors_reuse_and_score_the_whole_test_list(
     monkeypatch.setitem(train_config.PRESETS, "quick", tiny)
     torch.set_num_threads(1)
     out = tmp_path / "study"
-    args = ["--data", str(smoke_root), "--out", str(out), "--seeds", "0", "--total-frames", "64"]
+    args = ["--data", str(smoke_root), "--out", str(out), "--seeds", "0", "--total-frames", "64",
+            "--checkpoint-every", "32"]  # fmt: skip
     assert main(["study", "core", *args, "--no-progress"]) == 0
     runs = out / "runs"
     assert sorted(p.name for p in runs.iterdir()) == [
@@ -246,6 +247,7 @@ def test_study_core_then_priors_reuse_and_score_the_whole_test_list(
     ]  # fmt: skip
     cfg = json.loads((runs / "cogr_s0" / "config.json").read_text())
     assert cfg["total_frames"] == 64 and cfg["imitation_frames"] == 16  # 25 % of the budget
+    assert cfg["checkpoint_every"] == 32
     assert cfg["eval_episodes"] is None  # the whole fixed list
     assert cfg["eval_decode"] == "sample" and cfg["eval_also_decode"] == "greedy"
     assert "sample in the tables, greedy here" in (out / "report" / "decoding.md").read_text()
@@ -283,3 +285,13 @@ def test_study_core_then_priors_reuse_and_score_the_whole_test_list(
             "real prior > zero (uniform) prior (Table III, COGR+TVD+PR)"} <= {
         c["claim"] for c in rec["claims"]
     }  # fmt: skip
+
+
+def test_study_checkpoint_interval_reaches_the_runs() -> None:
+    from cogrnav.study import StudyConfig, run_config
+
+    cfg = run_config(StudyConfig(data=Path("data/study")), "core")
+    assert cfg.checkpoint_every == 100_000 and cfg.total_frames == 1_000_000
+    assert (
+        run_config(StudyConfig(data=Path("d"), checkpoint_every=5), "priors").checkpoint_every == 5
+    )

@@ -68,6 +68,10 @@ class RunConfig:
     """Override the preset's imitation window (quick: the whole run): the imitation aid applies
     during the first this many frames of each run (each PR stage), then Eq. (10) alone; 0 = no
     imitation at all (the paper's A3C)."""
+    checkpoint_every: int | None = None
+    """Override the preset's checkpoint interval in frames (quick: 30,000). Every checkpoint is
+    scored on val to choose the tested one, so at 1M frames a longer interval saves most of the
+    evaluation time."""
     eval_episodes: int | None = None
     """Test/val episodes per evaluation: None = the preset's (quick: 200), 0 = the whole fixed
     list (1,000 for AI2-Thor: 250 per room type, the lineage's protocol)."""
@@ -106,6 +110,7 @@ class RunConfig:
         check_range("--total-frames", self.total_frames)
         check_range("--imitation-frames", self.imitation_frames, low=0)
         check_range("--eval-episodes", self.eval_episodes, low=0)
+        check_range("--checkpoint-every", self.checkpoint_every)
         if not self.seeds:
             raise UsageError("--seeds needs at least one seed, e.g. --seeds 0 1")
         for s in self.seeds:
@@ -350,6 +355,8 @@ def run(cfg: RunConfig) -> Path:
             over["imitation_frames"] = cfg.imitation_frames
         if cfg.eval_episodes is not None:
             over["eval_episodes"] = cfg.eval_episodes or None
+        if cfg.checkpoint_every is not None:
+            over["checkpoint_every"] = cfg.checkpoint_every
         over["eval_decode"] = cfg.eval_decode
         over["eval_also_decode"] = cfg.eval_also_decode
         tcfg = train_preset(cfg.preset, **over)

@@ -59,6 +59,9 @@ class StudyConfig:
     """The main prior of the COGR rows (see ``cogrnav run --prior``)."""
     prior_file: Path | None = None
     """A prior file (e.g. an LLM's) to use as the main prior instead."""
+    checkpoint_every: int = 100_000
+    """Checkpoint interval in frames. Each checkpoint is scored on the whole val list to choose
+    the tested one: at 1M frames, 10 checkpoints a run instead of the quick preset's 33."""
     eval_episodes: int = 0
     """Val/test episodes per evaluation; 0 = the whole fixed list (1,000 for AI2-Thor)."""
     decode: Literal["greedy", "sample"] = "sample"
@@ -101,6 +104,7 @@ def run_config(cfg: StudyConfig, part: str) -> RunConfig:
         total_frames=cfg.total_frames,
         imitation_frames=round(cfg.imitation_until * cfg.total_frames),
         eval_episodes=cfg.eval_episodes,
+        checkpoint_every=cfg.checkpoint_every,
         eval_decode=cfg.decode,
         eval_also_decode=cfg.also_decode,
         device=cfg.device,

@@ -105,6 +105,7 @@ class RunResult:
     prior_source: str = ""  # provenance "source" of the prior file ("" for none)
     prior_base: str | None = None  # shuffled prior: the label of the prior it was made from
     test_also: dict[str, Any] | None = None  # the same checkpoint on test, other decoding
+    teacher_run: Path | None = None  # PR student: the run folder of its teacher's checkpoint
 
 
 def model_name(variant: str, pr: bool) -> str:
@@ -229,7 +230,21 @@ def load_run(run: Path, cfg: ReportConfig) -> RunResult | None:
         test_also=summary.get("test_also"),
         prior_source=str(prov.get("source") or ""),
         prior_base=prior_label({"prior": base}) if isinstance(base, dict) else None,
+        teacher_run=teacher_run(tcfg.teacher),
     )
+
+
+def teacher_run(teacher: Path | str | None) -> Path | None:
+    """The run folder a PR teacher came from: a checkpoint file's ``RUN/checkpoints/..`` parent,
+    or the folder itself (resolved, so two students of one teacher name the same folder)."""
+    if teacher is None:
+        return None
+    p = Path(teacher).expanduser().resolve()
+    if p.suffix == ".pt":
+        p = p.parent
+        if p.name == "checkpoints":
+            p = p.parent
+    return p
 
 
 def mean_ci(xs: Sequence[float]) -> tuple[float, float | None]:
@@ -370,6 +385,7 @@ class Difference:
     interval: tuple[float, float] | None  # None when nothing can vary
     paired: bool  # episodes resampled jointly for both rows (same fixed test episode list)
     episodes: int  # episodes the two rows were paired over (0 when unpaired)
+    seed_paired: bool = False  # seeds resampled jointly as pairs (rows that share a teacher)
 
 
 EpisodeTable = dict[str, dict[str, float]]  # room type -> {episode key -> value}
@@ -381,6 +397,7 @@ def paired_difference(
     draws: int = BOOTSTRAP_DRAWS,
     seed: int = 0,
     paired: bool = True,
+    seed_pairs: Sequence[tuple[int, int]] | None = None,
 ) -> Difference | None:
     """mean(A) - mean(B) of two rows scored on the same fixed test episodes, with the 95 %
     percentile interval of a stratified bootstrap paired over episodes.
@@ -395,6 +412,12 @@ def paired_difference(
     ``paired=False``, or when a seed has no episodes or no episode is shared, each row is
     resampled on its own as in :func:`stratified_bootstrap`. None when a row has no seeds or no
     values.
+
+    ``seed_pairs`` (``(index in A, index in B)``, each seed of both rows exactly once) marks rows
+    whose seeds are not independent: e.g. two PR students distilled from the same teacher run,
+    or a student and that teacher. A draw then resamples the *pairs* (the same draw picks seed i
+    of A and its partner of B), so the variation the pair shares (the teacher) cancels from the
+    difference as the episodes' does. Only used with paired episodes.
     """
     import numpy as np
 
@@ -423,16 +446,27 @@ def paired_difference(
             sums += counts @ vals.T  # the same resampled episodes for every seed of A and B
             point += vals.sum(axis=1)
         seed_means = sums / n
-        pa = rng.integers(0, ka, size=(draws, ka))  # each row's seeds resampled on their own
-        pb = rng.integers(0, kb, size=(draws, kb))
-        diff = np.take_along_axis(seed_means[:, :ka], pa, axis=1).mean(axis=1) - np.take_along_axis(
-            seed_means[:, ka:], pb, axis=1
-        ).mean(axis=1)
+        pairs = _valid_pairs(seed_pairs, ka, kb)
+        if pairs is not None:
+            ia = np.array([i for i, _ in pairs])
+            ib = np.array([ka + j for _, j in pairs])
+            pick = rng.integers(0, len(pairs), size=(draws, len(pairs)))  # resample the pairs
+            diff = (seed_means[:, ia][np.arange(draws)[:, None], pick]).mean(axis=1) - (
+                seed_means[:, ib][np.arange(draws)[:, None], pick]
+            ).mean(axis=1)
+        else:
+            pa = rng.integers(0, ka, size=(draws, ka))  # each row's seeds resampled on their own
+            pb = rng.integers(0, kb, size=(draws, kb))
+            diff = np.take_along_axis(seed_means[:, :ka], pa, axis=1).mean(
+                axis=1
+            ) - np.take_along_axis(seed_means[:, ka:], pb, axis=1).mean(axis=1)
         point /= n
         mean = float(point[:ka].mean() - point[ka:].mean())
         varies = n > 1 or ka > 1 or kb > 1
         lo, hi = np.percentile(diff, [2.5, 97.5])
-        return Difference(mean, (float(lo), float(hi)) if varies else None, True, n)
+        return Difference(
+            mean, (float(lo), float(hi)) if varies else None, True, n, pairs is not None
+        )
 
     def flat_row(row: Sequence[EpisodeTable | float]) -> list[dict[str, list[float]] | float]:
         return [
@@ -461,6 +495,19 @@ def paired_difference(
         return Difference(mean, None, False, 0)
     lo, hi = np.percentile(d, [2.5, 97.5])
     return Difference(mean, (float(lo), float(hi)), False, 0)
+
+
+def _valid_pairs(
+    pairs: Sequence[tuple[int, int]] | None, ka: int, kb: int
+) -> list[tuple[int, int]] | None:
+    """``pairs`` when they match every seed of A and of B exactly once, else None."""
+    if not pairs or ka != kb or len(pairs) != ka:
+        return None
+    if sorted(i for i, _ in pairs) != list(range(ka)) or sorted(j for _, j in pairs) != list(
+        range(kb)
+    ):
+        return None
+    return list(pairs)
 
 
 Verdict = Literal["holds", "reversed", "not significant"]
@@ -749,7 +796,9 @@ def _claim(
         return None
     # Episode ids name episodes of one dataset's fixed list: pair only runs scored on one dataset.
     same_data = len({Path(r.data).expanduser().resolve() for r in [*a, *b]}) == 1
-    d = paired_difference(_claim_inputs(a), _claim_inputs(b), paired=same_data)
+    d = paired_difference(
+        _claim_inputs(a), _claim_inputs(b), paired=same_data, seed_pairs=shared_lineage(a, b)
+    )
     if d is None:
         return None
     lo, hi = d.interval if d.interval is not None else (None, None)
@@ -766,8 +815,31 @@ def _claim(
     return {
         "claim": text, "family": family, "metric": "sr_all", "a": row(a), "b": row(b),
         "difference": d.mean, "lo": lo, "hi": hi, "paired": d.paired, "episodes": d.episodes,
+        "seed_paired": d.seed_paired,
         "verdict": verdict(d.mean, lo, hi),
     }  # fmt: skip
+
+
+def shared_lineage(a: Sequence[RunResult], b: Sequence[RunResult]) -> list[tuple[int, int]] | None:
+    """Seed pairs ``(i, j)`` of rows whose runs are not independent: run i of A and run j of B
+    share a PR teacher run, or one is the other's teacher. None unless every run of both rows
+    has exactly one partner (the prior ablation's students of the main row's teachers, or the
+    students against the teacher row)."""
+
+    def roots(r: RunResult) -> set[Path]:
+        out = {r.path.expanduser().resolve()}
+        if r.teacher_run is not None:
+            out.add(r.teacher_run)
+        return out
+
+    ra, rb = [roots(r) for r in a], [roots(r) for r in b]
+    # Own paths alone are never shared between two different runs, so a link is a teacher.
+    pairs = [(i, j) for i, x in enumerate(ra) for j, y in enumerate(rb) if x & y]
+    if len(pairs) != len(a) or len(a) != len(b):
+        return None
+    if len({i for i, _ in pairs}) != len(a) or len({j for _, j in pairs}) != len(b):
+        return None
+    return pairs
 
 
 def build_claims(results: Sequence[RunResult], prior: str | None = None) -> list[dict[str, Any]]:
@@ -839,7 +911,9 @@ def claims_markdown(claims: Sequence[dict[str, Any]]) -> str:
         "(interval above 0), reversed (below 0), not significant (contains 0). Interval: "
         "stratified bootstrap, each row's seeds resampled on their own and, within room types, "
         "the test episodes resampled once per draw for both rows (paired over the shared fixed "
-        f"episode list; {BOOTSTRAP_DRAWS} draws).",
+        "episode list). Rows whose runs share PR teachers (a student and its teacher, or students "
+        "of one teacher) resample their seeds as pairs instead, so the teacher's share of the "
+        f"variation cancels too ({BOOTSTRAP_DRAWS} draws).",
         "",
     ]
     for c in claims:
@@ -852,6 +926,8 @@ def claims_markdown(claims: Sequence[dict[str, Any]]) -> str:
             for x in (a, b)
         )
         how = f"paired over {c['episodes']} episodes" if c["paired"] else "not paired"
+        if c.get("seed_paired"):
+            how += " and over seeds (the rows share teachers)"
         lines.append(
             f"- {FAMILY_TITLES.get(c['family'], c['family'])}: {c['claim']}: "
             f"{c['difference']:+.2f} points {iv}: **{c['verdict']}** ({rows}; {how})"

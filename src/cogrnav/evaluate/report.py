@@ -13,7 +13,8 @@ printed line. Every table and figure names the run's training aids (:mod:`cogrna
 
 report.md and report.json also carry one verdict per paper claim the runs can test (``Claims``:
 test SR ALL of row A minus row B, the 95 % bootstrap interval of that difference paired over the
-shared test episodes, and holds / reversed / not significant; :func:`build_claims`).
+shared test episodes, and over seeds where the rows share PR teachers, and holds / reversed /
+not significant; :func:`build_claims`).
 
 Writes ``OUT/report.md`` (all tables, claims, figure links), ``OUT/table{1,2,3,4}.{md,csv}``,
 ``OUT/per_room.md``, ``OUT/report.json``, ``OUT/curves_{family}.png`` and

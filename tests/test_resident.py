@@ -105,6 +105,42 @@ def test_mmap_pack_is_reused(root: Path, tmp_path: Path) -> None:
         assert torch.equal(t, s2.gather(v)[k]), k
 
 
+@pytest.mark.parametrize("dtype", ["float16", "bfloat16"])
+def test_ram_store_from_pack_equals_scene_files(root: Path, tmp_path: Path, dtype: str) -> None:
+    """for_env(pack=True): RAM tensors filled from the pack (built once, then reused), equal to
+    the store read from the scenes' HDF5 files; a folder that cannot be made falls back."""
+    _, idx = _pair(root, 2)
+    ref = FeatureStore.for_env(idx, dtype, resident="ram", pack=False)  # type: ignore[arg-type]
+    assert ref.pack_dir is None and ref.tensors
+    got = FeatureStore.for_env(idx, dtype, resident="ram", mmap_dir=tmp_path, pack=True)  # type: ignore[arg-type]
+    assert got.pack_dir is not None and got.tensors and not got.memmaps
+    manifest = got.pack_dir / "manifest.json"
+    stamp = manifest.stat().st_mtime_ns
+    again = FeatureStore.for_env(idx, dtype, resident="ram", mmap_dir=tmp_path, pack=True)  # type: ignore[arg-type]
+    assert again.pack_dir == got.pack_dir and manifest.stat().st_mtime_ns == stamp
+    for k, t in ref.tensors.items():
+        assert got.tensors[k].dtype == t.dtype and torch.equal(got.tensors[k], t), k
+        assert torch.equal(again.tensors[k], t), k
+        assert got.tensors[k].is_contiguous()
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder")
+    fallback = FeatureStore.for_env(idx, dtype, resident="ram", mmap_dir=blocker / "x", pack=True)  # type: ignore[arg-type]
+    assert fallback.pack_dir is None
+    for k, t in ref.tensors.items():
+        assert torch.equal(fallback.tensors[k], t), k
+
+
+def test_pack_default_by_size(root: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import cogrnav.envs.features as features
+
+    _, idx = _pair(root, 2)
+    small = FeatureStore.for_env(idx, resident="ram", mmap_dir=tmp_path)
+    assert small.pack_dir is None  # a tiny split is read from the scenes, as before
+    monkeypatch.setattr(features, "PACK_MIN_BYTES", 1)
+    big = FeatureStore.for_env(idx, resident="ram", mmap_dir=tmp_path)
+    assert big.pack_dir is not None and big.pack_dir.parent == tmp_path
+
+
 def test_pointwise_is_layout_independent() -> None:
     conv = torch.nn.Conv2d(512, 64, 1)
     x = torch.randn(3, 512, 7, 7)

@@ -80,6 +80,7 @@ class FeatureStore:
         device: str | torch.device = "cpu",
         mmap_dir: Path | None = None,
         progress: bool = False,
+        ram_from_pack: bool = False,
     ) -> None:
         if dtype not in TORCH_DTYPES:
             raise ValueError(f"FeatureStore: dtype={dtype!r}; use one of {sorted(TORCH_DTYPES)}")
@@ -92,8 +93,11 @@ class FeatureStore:
         self.mmap_dir = Path(mmap_dir) if mmap_dir is not None else None
         self.tensors: dict[str, Tensor] = {}
         self.memmaps: dict[str, np.ndarray] = {}
+        self.pack_dir: Path | None = None
         if self.mmap_dir is not None:
             self._build_mmap(arrays, self.mmap_dir, progress)
+            if ram_from_pack:
+                self._load_pack()
         else:
             self._build_ram(arrays, progress)
 
@@ -108,12 +112,20 @@ class FeatureStore:
         resident: Literal["auto", "ram", "mmap"] = "auto",
         mmap_dir: Path | None = None,
         progress: bool = False,
+        pack: bool | None = None,
     ) -> FeatureStore:
         """The store for a ``BatchedObjectNav``'s scenes, in the env's global view order.
 
         ``resident="auto"`` keeps the store in RAM when it takes at most half the available
         memory and memory-maps packed files otherwise (in ``mmap_dir``, default
         ``DATASET/.resident/``).
+
+        ``pack`` (RAM stores): fill the RAM copy from the packed files, building them first if
+        needed, instead of from the scenes' HDF5 files. Reading HDF5 view by view runs at about
+        1,000 views/s here, so a 170k-view training split takes minutes to load *for every run*;
+        the pack is one sequential read once it exists. ``None`` = pack when the store takes at
+        least ``PACK_MIN_BYTES`` and the disk has room; a dataset folder that cannot be written
+        (e.g. read-only lineage data) falls back to the HDF5 files.
         """
         arrays = env.arrays
         c = len(env.family.categories)
@@ -130,6 +142,20 @@ class FeatureStore:
                 )
             mmap_dir = mmap_dir or Path(env.dataset.root) / ".resident"
             return cls(arrays, dtype, device, mmap_dir=mmap_dir, progress=progress)
+        folder = mmap_dir or Path(env.dataset.root) / ".resident"
+        if pack is None:
+            pack = need >= PACK_MIN_BYTES and _disk_free(folder) >= need + (1 << 30)
+        if pack:
+            try:
+                return cls(
+                    arrays, dtype, device, mmap_dir=folder, progress=progress, ram_from_pack=True
+                )
+            except OSError as e:  # e.g. a read-only dataset folder: read the scenes instead
+                import logging
+
+                logging.getLogger(__name__).warning(
+                    f"FeatureStore: cannot pack into {folder} ({e}); reading the scenes' files"
+                )
         return cls(arrays, dtype, device, progress=progress)
 
     def _scene_fields(self, arrs: SceneArrays) -> dict[str, np.ndarray]:
@@ -218,32 +244,55 @@ class FeatureStore:
         done = pack / "manifest.json"
         if not done.is_file():
             pack.mkdir(parents=True, exist_ok=True)
-            maps = {
-                k: np.lib.format.open_memmap(pack / f"{k}.npy", "w+", dtype=dt, shape=shape)
-                for k, (shape, dt) in shapes.items()
-            }
-            bar = self._bar(len(arrays), progress, "packing features")
-            lo = 0
-            for arrs, size in zip(arrays, self.sizes, strict=True):
-                fields = self._scene_fields(arrs)
-                for k in _FIELDS:
-                    v = fields[k]
-                    if k in ("visual", "det_features") and self.dtype == torch.bfloat16:
-                        v = torch.from_numpy(v).to(torch.bfloat16).view(torch.uint16).numpy()
-                    maps[k][lo : lo + size] = v
-                lo += size
-                if bar is not None:
-                    bar.update(1)
-            if bar is not None:
-                bar.close()
-            for m in maps.values():
-                m.flush()
-            del maps
-            tmp = done.with_suffix(".tmp")
-            tmp.write_text(json.dumps(manifest, indent=1))
-            os.replace(tmp, done)  # the pack counts only once its manifest is in place
+            with _locked(pack / ".lock"):  # ranks / jobs that start together pack it once
+                if not done.is_file():
+                    self._write_pack(arrays, pack, shapes, manifest, progress)
         self.memmaps = {k: np.load(pack / f"{k}.npy", mmap_mode="r") for k in _FIELDS}
         self.pack_dir = pack
+
+    def _write_pack(
+        self,
+        arrays: Sequence[SceneArrays],
+        pack: Path,
+        shapes: dict[str, tuple[tuple[int, ...], Any]],
+        manifest: dict[str, Any],
+        progress: bool,
+    ) -> None:
+        done = pack / "manifest.json"
+        maps = {
+            k: np.lib.format.open_memmap(pack / f"{k}.npy", "w+", dtype=dt, shape=shape)
+            for k, (shape, dt) in shapes.items()
+        }
+        bar = self._bar(len(arrays), progress, "packing features")
+        lo = 0
+        for arrs, size in zip(arrays, self.sizes, strict=True):
+            fields = self._scene_fields(arrs)
+            for k in _FIELDS:
+                v = fields[k]
+                if k in ("visual", "det_features") and self.dtype == torch.bfloat16:
+                    v = torch.from_numpy(v).to(torch.bfloat16).view(torch.uint16).numpy()
+                maps[k][lo : lo + size] = v
+            lo += size
+            if bar is not None:
+                bar.update(1)
+        if bar is not None:
+            bar.close()
+        for m in maps.values():
+            m.flush()
+        del maps
+        tmp = done.with_suffix(".tmp")
+        tmp.write_text(json.dumps(manifest, indent=1))
+        os.replace(tmp, done)  # the pack counts only once its manifest is in place
+
+    def _load_pack(self) -> None:
+        """Copy the memory-mapped pack into RAM (then on the device) and drop the maps."""
+        self.tensors = {}
+        for k, m in self.memmaps.items():
+            t = torch.from_numpy(np.array(m))  # a copy: one sequential read of the file
+            if k in ("visual", "det_features") and self.dtype == torch.bfloat16:
+                t = t.view(torch.bfloat16)
+            self.tensors[k] = t.to(self.device)
+        self.memmaps = {}
 
     # -- use ------------------------------------------------------------------------------------
 
@@ -294,6 +343,45 @@ class FeatureStore:
         out = self.gather(small["view"], dtype)
         out.update({k: small[k] for k in ("target", "target_category", "prev_action")})
         return out
+
+
+# RAM stores at least this large are filled from a pack (see FeatureStore.for_env): ~5k views.
+PACK_MIN_BYTES = 256 << 20
+
+
+def _disk_free(folder: Path) -> int:
+    """Free bytes on the file system that holds ``folder`` (its first existing ancestor)."""
+    import shutil
+
+    p = folder
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    try:
+        return shutil.disk_usage(p).free
+    except OSError:
+        return 0
+
+
+class _locked:
+    """An exclusive ``flock`` on ``path`` for the ``with`` block (POSIX; no-op elsewhere)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.fd: int | None = None
+
+    def __enter__(self) -> None:
+        self.fd = os.open(self.path, os.O_CREAT | os.O_RDWR, 0o644)
+        try:
+            import fcntl
+
+            fcntl.flock(self.fd, fcntl.LOCK_EX)
+        except ImportError:
+            pass
+
+    def __exit__(self, *exc: object) -> None:
+        if self.fd is not None:
+            os.close(self.fd)  # closing releases the lock
+            self.fd = None
 
 
 _CACHE: dict[tuple[Any, ...], FeatureStore] = {}

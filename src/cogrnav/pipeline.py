@@ -327,6 +327,17 @@ def run(cfg: RunConfig) -> Path:
         base = main_prior if src == "shuffled" else None
         priors[src] = build_prior(src, cfg.family, out / "priors", data, cfg.quiet, base=base)
 
+    def score(*runs: Path) -> None:
+        # Each run is scored (val selection, then test) as soon as it is trained, not all at
+        # the end: a long study killed or stopped half-way keeps usable results, and the report
+        # reuses these summaries (load_run re-selects only a missing or stale one).
+        from cogrnav.evaluate.report import load_run
+
+        rcfg = ReportConfig(runs=[], out=out / "report", device=cfg.device, progress=cfg.progress)
+        for r in runs:
+            if (r / "checkpoints").is_dir():
+                load_run(r, rcfg)
+
     _say("3/4 train")
     jobs: list[tuple[str, str, Path, int]] = []  # (name, variant|pr, prior, seed)
     for seed in cfg.seeds:
@@ -376,11 +387,13 @@ def run(cfg: RunConfig) -> Path:
                 # The prior ablation's rows share the main PR row's teacher (the same
                 # commonsense-free stage 1 of this seed): only the prior differs between them.
                 train_student(run_dir, s2, teacher, out / "runs" / f"pr_s{seed}")
+                score(run_dir / "stage2")
                 continue
             check_reusable(run_dir / "stage1", s1)
             train_pr(
                 dataclasses.replace(tcfg, resume=(run_dir / "stage1" / "config.json").exists())
             )
+            score(run_dir / "stage1", run_dir / "stage2")
         else:
             check_reusable(run_dir, dataclasses.replace(tcfg, variant=what))
             if read_run_info(run_dir).get("status") == "done":
@@ -389,6 +402,7 @@ def run(cfg: RunConfig) -> Path:
                 tcfg, variant=what, resume=(run_dir / "config.json").exists()
             )
             train(tcfg)
+            score(run_dir)
 
     _say("4/4 evaluate (val selection, then test) and report")
     rep = out / "report"

@@ -167,3 +167,51 @@ def test_select_and_report_with_sampled_decoding(data: tuple[Path, Path], tmp_pa
     assert "evaluation: greedy (argmax) actions" in (tmp_path / "rep2" / "table2.md").read_text()
     dec = (tmp_path / "rep2" / "decoding.md").read_text()
     assert "greedy in the tables, sample here" in dec and "GAL+TVD" in dec
+
+
+def test_policy_prior_swap_changes_a_cogr_policy_only(
+    data: tuple[Path, Path], tmp_path: Path
+) -> None:
+    """Policy.set_prior (the shift test's "matched prior"): a COGR policy reads the new M, the
+    checkpoint file is untouched, a commonsense-free one and a wrong shape are refused."""
+    from cogrnav.envs.episodes import load_episode_list
+    from cogrnav.evaluate.runner import evaluate
+    from cogrnav.train.policy import load_policy
+
+    root, prior = data
+    cogr, gal = tmp_path / "cogr", tmp_path / "gal"
+    train(small(root, cogr, variant="cogr_tvd", prior=prior, total_frames=32), echo=False)
+    train(small(root, gal, variant="gal_tvd", total_frames=32), echo=False)
+    eps = load_episode_list(root, "val")
+
+    def actions(pol: Any) -> list[list[int]]:
+        recs = evaluate(root, "val", pol, episodes=eps, max_steps=10, progress=False)
+        return [list(r["actions"]) for r in recs]
+
+    pol = load_policy(cogr)
+    before_m = pol.agent.prior.clone()
+    before = actions(pol)
+    flipped = -before_m.numpy() * 5.0
+    pol.set_prior(flipped, "flipped")
+    assert torch.equal(pol.agent.prior, torch.from_numpy(flipped))
+    assert pol.info["prior_override"] == "flipped"
+    logits = []
+    for p in (load_policy(cogr), pol):
+        p.reset(1)
+        obs = {k: np.asarray(v)[None] for k, v in _one_obs(root).items()}
+        logits.append(p.logits(obs))
+    assert not torch.allclose(logits[0], logits[1])  # the swap reaches the forward pass
+    assert actions(load_policy(cogr)) == before  # the checkpoint itself keeps its prior
+    with pytest.raises(ValueError, match="shape"):
+        pol.set_prior(np.zeros((2, 2), np.float32))
+    with pytest.raises(ValueError, match="reads no prior"):
+        load_policy(gal).set_prior(flipped)
+
+
+def _one_obs(root: Path) -> dict[str, Any]:
+    from cogrnav.envs.core import EnvConfig
+    from cogrnav.envs.objectnav import ObjectNavEnv
+
+    env = ObjectNavEnv(root, EnvConfig(split="val"))
+    obs, _ = env.reset(seed=0)
+    return obs

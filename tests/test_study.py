@@ -286,6 +286,54 @@ def test_study_core_then_priors_reuse_and_score_the_whole_test_list(
         c["claim"] for c in rec["claims"]
     }  # fmt: skip
 
+    # The shift part scores core's students and teachers (here on the same rooms standing in for
+    # shifted ones: the data path is what is tested) and reuses its scorings when run again.
+    shift = out / "shift"
+    sargs = ["--runs", str(runs), "--shifted", str(smoke_root), "--out", str(shift)]
+    assert main(["study", "shift", *sargs, "--no-progress"]) == 0
+    srec = json.loads((shift / "shift.json").read_text())
+    assert set(srec["table"]) == {"unshifted", "shifted"}
+    assert set(srec["table"]["shifted"]) == {
+        "GAL+TVD", "COGR+TVD+PR, training prior", "COGR+TVD+PR, matched prior",
+    }  # fmt: skip
+    assert len(srec["claims"]) == 9 and srec["episodes"]["shifted"] == n_test
+    # The same rooms in both worlds: every per-world difference is the same in both.
+    by = {(c["claim"], c["world"]): c["difference"] for c in srec["claims"]}
+    for (claim, world), d in by.items():
+        if world == "shifted":
+            assert d == pytest.approx(by[(claim, "unshifted")]), claim
+    assert all(c["seed_paired"] for c in srec["claims"] if c["world"] != "shifted - unshifted")
+    matched = json.loads(
+        (shift / "evals" / "shifted__pr_s0_stage2__matched.inputs.json").read_text()
+    )
+    assert matched["prior_sha256"] and matched["decode"] == "sample"
+    stamps = {f: f.stat().st_mtime_ns for f in (shift / "evals").glob("*.jsonl")}
+    assert len(stamps) == 6  # 2 worlds x (teacher, student, student with the matched prior)
+    assert main(["study", "shift", *sargs, "--no-progress"]) == 0
+    assert {f: f.stat().st_mtime_ns for f in (shift / "evals").glob("*.jsonl")} == stamps
+    assert "READS THE TEST ROOMS" in (shift / "shift.md").read_text()
+
+
+def test_shift_refuses_other_features(tmp_path: Path) -> None:
+    from cogrnav.errors import DataError
+    from cogrnav.evaluate.shift import check_worlds
+
+    def ds(name: str, family: str, sha: str | None) -> Path:
+        d = tmp_path / name
+        d.mkdir()
+        stages = {"resnet18": {"weights_sha256": sha}} if sha else {}
+        (d / "dataset.json").write_text(json.dumps({"family": family, "stages": stages}))
+        return d
+
+    a = ds("a", "ithor", "abc")
+    check_worlds(a, ds("b", "ithor", "abc"))
+    with pytest.raises(DataError, match="--resnet-weights .*resnet18.pt"):
+        check_worlds(a, ds("c", "ithor", "xyz"))
+    with pytest.raises(DataError, match="family 'robothor'"):
+        check_worlds(a, ds("d", "robothor", "abc"))
+    with pytest.raises(DataError, match="no dataset.json"):
+        check_worlds(a, tmp_path / "missing")
+
 
 def test_study_checkpoint_interval_reaches_the_runs() -> None:
     from cogrnav.study import StudyConfig, run_config

@@ -5,6 +5,7 @@ Parts, each a separate invocation that resumes after a kill and skips what is do
     cogrnav study diagnose --data DATA    # world diagnostics: can this world reward commonsense?
     cogrnav study core --data DATA        # Tables I-II: baseline, COGR, COGR+TVD, PR (+ teacher)
     cogrnav study priors --data DATA      # Table III-like: PR with scenes/embedding/shuffled/zero
+    cogrnav study shift --runs OUT/runs --shifted SHIFTED   # the trained agents, objects moved
 
 ``diagnose`` needs no training: scripted agents with the same perception and idealised motion
 measure how much success the co-occurrence prior's choice of where to go can buy here
@@ -35,6 +36,10 @@ PARTS: dict[str, tuple[str, str]] = {
     "priors": (
         "cogrnav.study:priors_main",
         "PR with the scenes / embedding / shuffled / zero prior",
+    ),
+    "shift": (
+        "cogrnav.evaluate.shift:main",
+        "the trained PR students and teachers on shifted test rooms (no training)",
     ),
 }
 PRIOR_ROWS = ("embedding", "scenes", "shuffled", "uniform")

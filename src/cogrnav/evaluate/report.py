@@ -387,6 +387,7 @@ class Difference:
     paired: bool  # episodes resampled jointly for both rows (same fixed test episode list)
     episodes: int  # episodes the two rows were paired over (0 when unpaired)
     seed_paired: bool = False  # seeds resampled jointly as pairs (rows that share a teacher)
+    draws: Any = field(default=None, compare=False, repr=False)  # (draws,) bootstrap values
 
 
 EpisodeTable = dict[str, dict[str, float]]  # room type -> {episode key -> value}
@@ -466,7 +467,7 @@ def paired_difference(
         varies = n > 1 or ka > 1 or kb > 1
         lo, hi = np.percentile(diff, [2.5, 97.5])
         return Difference(
-            mean, (float(lo), float(hi)) if varies else None, True, n, pairs is not None
+            mean, (float(lo), float(hi)) if varies else None, True, n, pairs is not None, diff
         )
 
     def flat_row(row: Sequence[EpisodeTable | float]) -> list[dict[str, list[float]] | float]:
@@ -495,7 +496,7 @@ def paired_difference(
     if d.size == 0:
         return Difference(mean, None, False, 0)
     lo, hi = np.percentile(d, [2.5, 97.5])
-    return Difference(mean, (float(lo), float(hi)), False, 0)
+    return Difference(mean, (float(lo), float(hi)), False, 0, draws=d)
 
 
 def _valid_pairs(

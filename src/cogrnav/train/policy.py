@@ -105,6 +105,27 @@ class Policy:
             self._gen = torch.Generator(device=self.device)
             self._gen.manual_seed(int(seed))
 
+    def set_prior(self, prior: np.ndarray | Tensor, label: str = "") -> None:
+        """Evaluate with another co-occurrence prior M ``(T, C)`` than the one trained with
+        (e.g. one that matches shifted test rooms). Only the COGR variants read M; for the
+        others this raises, since the swap would silently change nothing."""
+        if not self.agent.cfg.uses_commonsense:
+            raise ValueError(
+                f"variant {self.agent.cfg.variant!r} reads no prior: a prior swap would change "
+                "nothing"
+            )
+        m = torch.as_tensor(np.asarray(prior), dtype=torch.float32)
+        if tuple(m.shape) != tuple(self.agent.prior.shape):
+            raise ValueError(
+                f"prior of shape {tuple(m.shape)} does not match the checkpoint's "
+                f"{tuple(self.agent.prior.shape)} (targets x categories of its family)"
+            )
+        if not torch.isfinite(m).all():
+            raise ValueError("prior contains NaN/inf")
+        with torch.no_grad():
+            self.agent.prior.copy_(m.to(self.agent.prior.device))
+        self.info["prior_override"] = label or "custom"
+
     def bind(self, env: Any) -> None:
         """Attach to a batched env; in ``indices`` mode gather its scenes' resident features."""
         self.hidden = None

@@ -108,8 +108,17 @@ def test_rooms_prior(data: Path, out: Path, name: str) -> Path:
     prior that matches these rooms (it reads them: no agent may have it)."""
     from cogrnav.commonsense.prior import save_prior
     from cogrnav.commonsense.scenes import ScenesConfig, build_scenes_prior
+    from cogrnav.fingerprint import dataset_id, read_inputs
+    from cogrnav.offline.io import write_json_atomic
     from cogrnav.offline.reader import OfflineDataset
 
+    path = out / f"{name}.json"
+    side = out / f"{name}.inputs.json"
+    want = {"data": dataset_id(data), "split": "test"}
+    # Rebuilt only when the rooms change: the file's sha256 is part of every scoring's
+    # fingerprint, and a rebuilt file (new provenance time) would re-score everything.
+    if path.is_file() and read_inputs(side) == want:
+        return path
     fam = OfflineDataset(data).family
     prior = build_scenes_prior(
         list(fam.targets),
@@ -120,9 +129,9 @@ def test_rooms_prior(data: Path, out: Path, name: str) -> Path:
     prior.provenance["label"] = "MATCHES THE TEST ROOMS (reads them): " + str(
         prior.provenance.get("label", "")
     )
-    path = out / f"{name}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
     save_prior(prior, path)
+    write_json_atomic(side, want, indent=1)
     return path
 
 

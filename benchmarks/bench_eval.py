@@ -5,9 +5,11 @@
 Rows, side by side in one run on the same episodes (the split's fixed list, 250 per room type):
 
 * ``full obs, fp32``: the env copies every feature array per step (the evaluator before the
-  resident store); ``resident, fp32``: view indices + one gather per step (today's default;
-  identical records, checked here); ``resident, bf16``: the same under bf16 autocast
-  (``--amp bf16``; records may differ where two logits tie to within bf16 rounding).
+  resident store); ``resident, fp32, no pair cache``: view indices + one gather and the full
+  forward per step; ``resident, fp32, pair cache``: today's default, where the (view, target)
+  part of the forward (graph, fusion) runs once per pair (``Policy.pair_cache``); the three
+  must give identical records, checked here; ``resident, bf16``: the default under bf16
+  autocast (``--amp bf16``; records may differ where two logits tie to within bf16 rounding).
 
 Without ``--checkpoint`` an untrained quick-size COGR+TVD is used: it rarely calls Done, so every
 episode runs to its cap (100 steps, 200 in living rooms), the slowest case. The store's one-off
@@ -85,16 +87,21 @@ def main(argv: list[str] | None = None) -> int:
     policy = load_policy(cfg.checkpoint) if cfg.checkpoint else _untrained(cfg.data)
     rows: list[dict[str, Any]] = []
 
-    def timed(name: str, amp: Any, config: EnvConfig | None) -> list[dict[str, Any]]:
+    def timed(
+        name: str, amp: Any, config: EnvConfig | None, pair_cache: bool = True
+    ) -> list[dict[str, Any]]:
         pol = policy  # the same weights in every row
         pol.amp = amp
+        pol.pair_cache = pair_cache
         t = time.perf_counter()
         recs = evaluate(ds, cfg.split, pol, episodes=eps, num_envs=cfg.num_envs,
                         progress=False, config=config)  # fmt: skip
         dt = time.perf_counter() - t
         steps = sum(r["length"] for r in recs)
+        pairs = pol._pairs.n if pair_cache and pol._pairs is not None else None
         rows.append({"row": name, "seconds": dt, "episodes": len(recs), "steps": steps,
-                     "steps_per_s": steps / dt, "sr": sum(r["success"] for r in recs) / len(recs)})  # fmt: skip
+                     "steps_per_s": steps / dt, "sr": sum(r["success"] for r in recs) / len(recs),
+                     "pairs_computed": pairs})  # fmt: skip
         return recs
 
     # Load the resident store once up front so that the rows time stepping, not HDF5 reads.
@@ -108,9 +115,10 @@ def main(argv: list[str] | None = None) -> int:
         ds.scene(name).resnet()
         ds.scene(name).detections()
     full = timed("full obs, fp32", None, EnvConfig.for_eval(cfg.split))
-    fast = timed("resident, fp32", None, None)
-    timed("resident, bf16", torch.bfloat16, None)
-    identical = full == fast
+    fast = timed("resident, fp32, no pair cache", None, None, pair_cache=False)
+    cached = timed("resident, fp32, pair cache (default)", None, None)
+    timed("resident, bf16, pair cache", torch.bfloat16, None)
+    identical = full == fast == cached
 
     from rich.console import Console
     from rich.table import Table
@@ -118,11 +126,12 @@ def main(argv: list[str] | None = None) -> int:
     tab = Table(title=f"{len(eps)} greedy episodes on {cfg.split} ({cfg.num_envs} envs, "
                       f"{cfg.threads} thread(s)); store load {load_s:.1f} s; "
                       f"fp32 records identical: {identical}")  # fmt: skip
-    for c in ("path", "seconds", "agent steps", "steps/s", "SR", "x full"):
+    for c in ("path", "seconds", "agent steps", "pairs computed", "steps/s", "SR", "x full"):
         tab.add_column(c, justify="right")
     base = rows[0]["seconds"]
     for r in rows:
-        tab.add_row(r["row"], f"{r['seconds']:.1f}", f"{r['steps']:,}", f"{r['steps_per_s']:,.0f}",
+        pc = "-" if r["pairs_computed"] is None else f"{r['pairs_computed']:,}"
+        tab.add_row(r["row"], f"{r['seconds']:.1f}", f"{r['steps']:,}", pc, f"{r['steps_per_s']:,.0f}",
                     f"{100 * r['sr']:.1f}", f"{base / r['seconds']:.1f}")  # fmt: skip
     Console().print(tab)
     cfg.out.parent.mkdir(parents=True, exist_ok=True)

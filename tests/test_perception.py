@@ -261,11 +261,33 @@ def test_oracle_detections_are_deterministic(baked) -> None:
     scene = root / "FloorPlan1"
     with h5py.File(scene / DETECTION_FILE) as f:
         before = {k: {n: f[k][n][()] for n in f[k]} for k in f}
-    DetectionStage(smoke_cfg()).run_scene(scene, _meta(root))
+    # fuse_oracle=False: the detection stage's own ResNet-18 pass, against the file the fused
+    # resnet18 stage wrote (the bake's default): identical arrays.
+    info = DetectionStage(smoke_cfg(fuse_oracle=False)).run_scene(scene, _meta(root))
+    assert "fused" not in info
     with h5py.File(scene / DETECTION_FILE) as f:
+        assert set(f) == set(before)
         for k, cols in before.items():
+            assert set(f[k]) == set(cols)
             for n, arr in cols.items():
                 assert np.array_equal(f[k][n][()], arr), (k, n)
+
+
+def test_fused_oracle_file_is_reused_only_when_it_matches(baked, tmp_path: Path) -> None:
+    import shutil
+
+    root, _, meta = baked
+    copy = tmp_path / "data"
+    shutil.copytree(root, copy)
+    scene = copy / "FloorPlan1"
+    stage = DetectionStage(smoke_cfg())
+    info = stage.run_scene(scene, _meta(copy))
+    assert info["fused"] and info["views"] == VIEWS and info["detections"] > 0
+    with h5py.File(scene / DETECTION_FILE, "a") as f:  # as if other weights had made it
+        f.attrs["resnet_weights_sha256"] = "0" * 64
+    assert "fused" not in DetectionStage(smoke_cfg()).run_scene(scene, _meta(copy))
+    with h5py.File(scene / DETECTION_FILE) as f:  # rewritten with the dataset's weights
+        assert f.attrs["resnet_weights_sha256"] == meta["stages"]["resnet18"]["weights_sha256"]
 
 
 def test_detection_stage_needs_the_resnet_stage_first(toy) -> None:

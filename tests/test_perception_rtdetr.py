@@ -18,10 +18,12 @@ from cogrnav.perception.detr import (
     DETR_WEIGHTS,
     build_detr,
     export_rows,
+    forward_cached,
     init_backbone,
     load_detr,
     query_predictions,
     train_detr,
+    trunk_prefix,
     uses_sigmoid,
 )
 from cogrnav.perception.resnet import ResNet18
@@ -237,3 +239,54 @@ def test_footnote_names_the_learned_detector_and_its_held_out_map(tmp_path: Path
     assert _text("oracle_detections", False, aids) == (
         "detections: learned rt_detr (test mAP@0.5 0.215)"
     )
+
+
+@pytest.mark.parametrize("frozen", [2, 3, 4])
+def test_cached_trunk_forward_equals_the_pixel_forward(frozen: int) -> None:
+    cats = [f"c{i}" for i in range(5)]
+    d = dataclasses.replace(rt_cfg().detr, freeze_backbone_bn=False)
+    model = build_detr(d, cats).eval()
+    g = torch.Generator().manual_seed(frozen)
+    for m in model.modules():  # non-trivial running statistics: the prefix must use them
+        if isinstance(m, torch.nn.BatchNorm2d):
+            m.running_mean.copy_(torch.randn(m.num_features, generator=g) * 0.1)
+            m.running_var.copy_(torch.rand(m.num_features, generator=g) + 0.5)
+    x = torch.randn(2, 3, 64, 64, generator=g)
+    with torch.no_grad():
+        full = model(pixel_values=x)
+        levels = trunk_prefix(model, x, frozen)
+        cached = forward_cached(model, levels, frozen)
+    assert [f.shape[1] for f in levels] == [128, 256, 512][: frozen - 1]
+    torch.testing.assert_close(cached.logits, full.logits, rtol=1e-4, atol=1e-4)
+    torch.testing.assert_close(cached.pred_boxes, full.pred_boxes, rtol=1e-4, atol=1e-4)
+    assert type(model.model.backbone).__name__ == "RTDetrConvEncoder"  # restored after the call
+
+
+def test_cached_trunk_training_keeps_the_frozen_stages_and_trains_the_rest(tmp_path: Path) -> None:
+    root = tmp_path / "data"
+    make_toy_dataset(root, {"train": ["FloorPlan1"], "val": [], "test": []}, views_per_scene=4)
+    meta = json.loads((root / "dataset.json").read_text())
+    cfg = dataclasses.replace(
+        rt_cfg().detr, steps=4, frozen_stages=2, freeze_backbone_bn=False, lr=1e-3,
+        lr_backbone=1e-3, warmup_steps=0,
+    )  # fmt: skip
+    torch.manual_seed(0)
+    before = build_detr(cfg, meta["categories"]).state_dict()
+    model, prov = train_detr(
+        [root / "FloorPlan1"], meta["categories"], 1, cfg, torch.device("cpu"), 0, None
+    )
+    after = model.state_dict()
+    frozen = [k for k in after if ".embedder." in k or ".stages.0." in k or ".stages.1." in k]
+    trained = [k for k in after if ".stages.3." in k and k.endswith("weight")]
+    assert frozen and trained
+    for k in frozen:  # weights and batch-norm statistics untouched
+        torch.testing.assert_close(after[k], before[k], rtol=0, atol=0)
+    assert any(not torch.equal(after[k], before[k]) for k in trained)
+    assert prov["config"]["frozen_stages"] == 2 and np.isfinite(prov["loss_last"])
+    assert type(model.model.backbone).__name__ == "RTDetrConvEncoder"
+
+
+def test_frozen_stages_refuse_detr() -> None:
+    d = dataclasses.replace(rt_cfg().detr, arch="detr", frozen_stages=2)
+    with pytest.raises(ValueError, match="frozen_stages=2 caches RT-DETR"):
+        train_detr([Path("nowhere")], ["a"], 1, d, torch.device("cpu"), 0, None)

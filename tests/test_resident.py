@@ -298,3 +298,39 @@ def test_eval_cli_runs_the_resident_path(tmp_path: Path, amp: str) -> None:
         ref = evaluate(data, "test", load_policy(run), episodes=eps, num_envs=32, progress=False,
                        config=EnvConfig.for_eval("test"))  # fmt: skip
         assert got == ref
+
+
+@pytest.mark.parametrize("decode", ["greedy", "sample"])
+def test_pair_cache_gives_the_same_records_and_reuses_pairs(root: Path, decode: str) -> None:
+    """(view, target) features computed once per pair: same records as the full forward, with
+    fewer pairs computed than steps taken."""
+    clear_cache()
+    ds = OfflineDataset(root)
+    eps = make_episode_list(ds, "test", per_room_type=6)
+    recs = {}
+    for cached in (False, True):
+        pol = _policy(root, "cogr_tvd")
+        pol.pair_cache = cached
+        pol.set_decode(decode, seed=4)
+        recs[cached] = evaluate(ds, "test", pol, episodes=eps, num_envs=5, progress=False)
+        if cached:
+            assert pol._pairs is not None
+            steps = sum(r["length"] for r in recs[cached])
+            assert 0 < pol._pairs.n < steps
+        else:
+            assert pol._pairs is None
+    assert recs[True] == recs[False]
+
+
+def test_pair_cache_is_cleared_by_a_prior_swap_and_skipped_in_train_mode(root: Path) -> None:
+    clear_cache()
+    ds = OfflineDataset(root)
+    eps = make_episode_list(ds, "test", per_room_type=3)
+    pol = _policy(root, "cogr_tvd")
+    evaluate(ds, "test", pol, episodes=eps, num_envs=3, progress=False)
+    assert pol._pairs is not None and pol._pairs.n > 0
+    pol.set_prior(np.zeros(tuple(pol.agent.prior.shape), np.float32), "zero")
+    assert pol._pairs is None
+    pol.agent.train()
+    evaluate(ds, "test", pol, episodes=eps, num_envs=3, progress=False)
+    assert pol._pairs is None  # dropout on: a pair's features are not a function of the pair

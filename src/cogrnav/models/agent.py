@@ -231,11 +231,38 @@ class Agent(nn.Module):
         missing = [k for k in OBS_KEYS if k not in obs]
         if missing:
             raise KeyError(f"Agent.forward: observation is missing {missing}; expected {OBS_KEYS}")
-        parts = [self.state_norm(self.state(obs)), self.action_embed(obs["prev_action"])]
+        det = self.target_detection(obs) if self.cfg.target_detection else None
+        return self._recurrent_step(self.state_norm(self.state(obs)), det, obs, hidden)
+
+    def view_target_features(self, obs: Mapping[str, Tensor]) -> Tensor:
+        """The part of a step that depends only on the view and the target (graph, fusion, state
+        norm, target detection): ``(B, F)``, F = state_dim (+ 6 with ``target_detection``). With
+        the weights fixed (evaluation, dropout off) it is a function of (view, target), so an
+        evaluator may compute it once per pair (:class:`cogrnav.train.policy.Policy`)."""
+        state = self.state_norm(self.state(obs))
+        if not self.cfg.target_detection:
+            return state
+        return torch.cat([state, self.target_detection(obs)], dim=-1)
+
+    def step_from_features(
+        self, features: Tensor, obs: Mapping[str, Tensor], hidden: Hidden
+    ) -> tuple[Tensor, Tensor, Hidden]:
+        """:meth:`forward` from :meth:`view_target_features` ``(B, F)``; reads only
+        ``obs["prev_action"]`` and ``obs["target"]``."""
+        d = self.cfg.state_dim
+        det = features[:, d:] if self.cfg.target_detection else None
+        return self._recurrent_step(features[:, :d], det, obs, hidden)
+
+    def _recurrent_step(
+        self, state: Tensor, det: Tensor | None, obs: Mapping[str, Tensor], hidden: Hidden
+    ) -> tuple[Tensor, Tensor, Hidden]:
+        # The LSTM's input order [state, action, target embedding, target detection] is the
+        # one every checkpoint was trained with.
+        parts = [state, self.action_embed(obs["prev_action"])]
         if self.target_embed is not None:
             parts.append(self.target_embed(obs["target"]))
-        if self.cfg.target_detection:
-            parts.append(self.target_detection(obs))
+        if det is not None:
+            parts.append(det)
         h, c = self.lstm(torch.cat(parts, dim=-1), hidden)  # (B, H) each
         return self.actor(h), self.critic(h).squeeze(-1), (h, c)
 

@@ -65,6 +65,9 @@ class Train:
     stored ResNet-18 maps (frozen shared backbone; fast on CPU)."""
     layers: int | None = None
     """Override the preset's encoder and decoder depth (both)."""
+    frozen_stages: int | None = None
+    """RT-DETR: keep the stem and ResNet-18 stages 1..k frozen and compute them once per training
+    view (0 = train the whole backbone; 2, 3 or 4; see ``DetrTrainConfig.frozen_stages``)."""
     lr: float | None = None
     """Override the transformer learning rate (the backbone's keeps the preset's ratio)."""
     device: Literal["auto", "cpu", "cuda"] | None = None
@@ -97,6 +100,8 @@ class Train:
             raise UsageError(f"--lr must be > 0, got {self.lr!r}")
         check_range("--threads", self.threads, low=0)
         check_range("--curve-every", self.curve_every, low=0)
+        if self.frozen_stages is not None and self.frozen_stages not in (0, 2, 3, 4):
+            raise UsageError(f"--frozen-stages must be 0, 2, 3 or 4, got {self.frozen_stages!r}")
 
 
 @dataclass
@@ -184,6 +189,8 @@ def _config(args: Train) -> PerceptionConfig:
             d.image_size = 224
     if args.layers is not None:
         d.encoder_layers = d.decoder_layers = args.layers
+    if args.frozen_stages is not None:
+        d.frozen_stages = args.frozen_stages
     if args.lr is not None:
         d.lr_backbone = d.lr_backbone * args.lr / d.lr
         d.lr = args.lr

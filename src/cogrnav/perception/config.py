@@ -48,6 +48,15 @@ class DetrTrainConfig:
     """``rt_detr``: replace the backbone's batch norms by frozen ones (RT-DETR's default for an
     ImageNet backbone). False = train them, for a backbone that still has to learn.
     transformers' DETR always freezes them."""
+    frozen_stages: int = 0
+    """``rt_detr``: how many ResNet-18 stages (after the stem) stay frozen and are computed once
+    per training view instead of every step. 0 = the whole backbone trains (RT-DETR as
+    published). 2, 3 or 4: the stem and stages 1..k keep the dataset's ResNet-18 weights and run
+    in eval mode; their stride-8 (and, for k >= 3, stride-16/32) outputs are cached in memory in
+    float16 (about 200 KB a view for k = 2, twice that with ``flip``: each view is cached as seen
+    and mirrored), so a step runs only stages k+1..4, the encoder and the decoder. The saved
+    model is a plain RT-DETR whose frozen stages hold the initial weights, so it detects on
+    pixels exactly as it trained."""
     train_bf16: bool = False
     """bfloat16 autocast during training where the device supports it (see
     ``PerceptionConfig.bf16``; about 2x faster on AMX CPUs); weights stay float32."""
@@ -151,6 +160,11 @@ class PerceptionConfig:
     parallel: bool = False
     """Let the bake run scenes of these stages in worker processes (each re-loads the weights);
     False = one process using torch's intra-op threads (better on a GPU or a few cores)."""
+    fuse_oracle: bool = True
+    """With ``detector = "oracle"``: the ``resnet18`` stage also writes the oracle detection
+    file from the same ResNet-18 pass (the oracle's box features are that pass's layer3), and
+    the ``detr`` stage then only checks it. False = the ``detr`` stage runs ResNet-18 again.
+    The files are identical either way (tested)."""
 
     def use_bf16(self, device: Any) -> bool:
         """Whether feature extraction runs in bfloat16 on ``device`` (see ``bf16``)."""

@@ -274,6 +274,129 @@ def forward_detr(
     return model(pixel_values=_pixels(x), labels=labels)
 
 
+FROZEN_STAGE_CHOICES = (0, 2, 3, 4)
+
+
+def _backbone_net(model: Any) -> Any:
+    """RT-DETR's transformers ``ResNetBackbone`` (embedder + 4 stages)."""
+    return model.model.backbone.model
+
+
+def trunk_prefix(model: Any, x: Tensor, frozen: int) -> list[Tensor]:
+    """The frozen part of an RT-DETR backbone on pixels ``(B, 3, S, S)``.
+
+    Runs the stem and stages 1..``frozen``; returns the output-feature levels among them
+    (stage2 = stride 8, ...), the last of which is the input of stage ``frozen + 1``:
+    ``frozen = 2`` -> ``[(B, 128, S/8, S/8)]``; 3 -> ``[s2, (B, 256, S/16, S/16)]``; 4 -> ``[s2, s3,
+    (B, 512, S/32, S/32)]``.
+    """
+    if frozen not in FROZEN_STAGE_CHOICES[1:]:
+        raise ValueError(f"frozen_stages={frozen}: choose one of {FROZEN_STAGE_CHOICES}")
+    net = _backbone_net(model)
+    h = net.embedder(x)
+    levels = []
+    for i in range(frozen):
+        h = net.encoder.stages[i](h)
+        if f"stage{i + 1}" in net.out_features:
+            levels.append(h)
+    return levels
+
+
+class _CachedTrunk(torch.nn.Module):
+    """Stands in for RT-DETR's ``RTDetrConvEncoder`` during cached-trunk training: its input is
+    the frozen prefix's deepest cached level; ``levels`` (set per call) holds all cached levels.
+    It runs the trainable stages and returns ``[(feature_map, mask)]`` as the real one does."""
+
+    def __init__(self, encoder: Any, frozen: int) -> None:
+        super().__init__()
+        self.net = encoder.model
+        self.frozen = frozen
+        self.levels: list[Tensor] = []
+
+    def forward(self, x: Tensor, pixel_mask: Tensor) -> list[tuple[Tensor, Tensor]]:
+        feats = list(self.levels)
+        h = feats[-1]
+        for i in range(self.frozen, len(self.net.encoder.stages)):
+            h = self.net.encoder.stages[i](h)
+            if f"stage{i + 1}" in self.net.out_features:
+                feats.append(h)
+        # All views are full images (no padding), so every mask is all ones.
+        return [(f, torch.ones(f.shape[0], *f.shape[-2:], dtype=torch.bool, device=f.device))
+                for f in feats]  # fmt: skip
+
+
+def forward_cached(
+    model: Any, levels: list[Tensor], frozen: int, labels: list[dict[str, Tensor]] | None = None
+) -> Any:
+    """An RT-DETR forward that starts from :func:`trunk_prefix`'s ``levels`` instead of pixels.
+
+    Equal (up to float rounding) to ``model(pixel_values=x)`` with ``levels = trunk_prefix(model,
+    x, frozen)``; transformers' code does everything after the backbone.
+    """
+    real = model.model.backbone
+    trunk = _CachedTrunk(real, frozen)
+    trunk.levels = levels
+    model.model.backbone = trunk
+    try:
+        return model(pixel_values=levels[-1], labels=labels)
+    finally:
+        model.model.backbone = real
+
+
+def _trunk_cache(
+    model: Any,
+    scenes: list[Any],
+    items: list[tuple[int, str]],
+    cfg: DetrTrainConfig,
+    device: torch.device,
+    amp: bool,
+    log: Any = None,
+) -> list[Tensor]:
+    """Every training view's frozen-prefix levels, float16 in memory: ``[(N, C_l, H_l, W_l)]``
+    with N = len(items), or 2 * len(items) with ``cfg.flip`` (row ``len(items) + i`` is view
+    ``i`` mirrored). Computed in eval mode: the frozen batch norms use their running statistics,
+    as they do at inference."""
+    net = _backbone_net(model)
+    was = net.training
+    net.eval()
+    n = len(items)
+    mirrors = (False, True) if cfg.flip else (False,)
+    bank: list[Tensor] = []
+    t0 = time.perf_counter()
+    from tqdm import tqdm
+
+    bar = tqdm(total=n * len(mirrors), desc="detr trunk cache", unit="view", leave=False,
+               disable=log is None or not cfg.log_every)  # fmt: skip
+    try:
+        with torch.no_grad():
+            for m, mirror in enumerate(mirrors):
+                for i in range(0, n, 64):
+                    bar.update(min(64, n - i))
+                    imgs = [scenes[si].image(k) for si, k in items[i : i + 64]]
+                    if mirror:
+                        imgs = [np.ascontiguousarray(im[:, ::-1]) for im in imgs]
+                    x = _pixels(to_tensor(imgs, cfg.image_size).to(device))
+                    with torch.autocast(device.type, dtype=torch.bfloat16, enabled=amp):
+                        levels = trunk_prefix(model, x, cfg.frozen_stages)
+                    if not bank:
+                        bank = [
+                            torch.empty((n * len(mirrors), *f.shape[1:]), dtype=torch.float16)
+                            for f in levels
+                        ]
+                    for b, f in zip(bank, levels, strict=True):
+                        b[m * n + i : m * n + i + len(f)] = f.to("cpu", torch.float16)
+    finally:
+        bar.close()
+        net.train(was)
+    if log is not None:
+        gb = sum(b.numel() * b.element_size() for b in bank) / 1e9
+        log(
+            f"detr trunk cache: {len(mirrors) * n} views through stages 1-{cfg.frozen_stages}, "
+            f"{gb:.1f} GB, {time.perf_counter() - t0:.0f} s"
+        )
+    return bank
+
+
 def _lr_factor(step: int, cfg: DetrTrainConfig) -> float:
     """Linear warm-up, then cosine decay to 10 % (converges better than DETR's single step drop
     in a schedule of a few hundred CPU steps)."""
@@ -344,6 +467,20 @@ def train_detr(
             )
         # Frozen: the stored maps are this backbone's output, so nothing would train it anyway.
         model.model.freeze_backbone()
+    frozen = cfg.frozen_stages
+    if frozen:
+        if cfg.arch != "rt_detr" or use_maps:
+            raise ValueError(
+                f"DetrTrainConfig.frozen_stages={frozen} caches RT-DETR's multi-scale backbone "
+                "levels: it needs arch='rt_detr' and inputs='pixels' (or frozen_stages=0)"
+            )
+        if frozen not in FROZEN_STAGE_CHOICES:
+            raise ValueError(
+                f"DetrTrainConfig.frozen_stages={frozen}: choose one of {FROZEN_STAGE_CHOICES}"
+            )
+        net = _backbone_net(model)
+        for mod in [net.embedder, *net.encoder.stages[:frozen]]:
+            mod.requires_grad_(False)
     model.to(device).train()
     if not use_maps:
         fast_layout(model)
@@ -365,6 +502,7 @@ def train_detr(
                             bank = np.empty((len(items), *chunk.shape[1:]), dtype=np.float16)
                         bank[pos : pos + len(chunk)] = chunk
                         pos += len(chunk)
+        trunk_bank = _trunk_cache(model, scenes, items, cfg, device, amp, log) if frozen else []
         backbone_params = [
             p for n, p in model.named_parameters() if "backbone" in n and p.requires_grad
         ]
@@ -391,7 +529,7 @@ def train_detr(
             for i, flip in zip(idx, flips, strict=True):
                 s, key = scenes[items[i][0]], items[i][1]
                 w, h = s.image_size()
-                if bank is None:
+                if bank is None and not frozen:
                     img = s.image(key)
                     h, w = img.shape[:2]
                     if flip:
@@ -400,12 +538,18 @@ def train_detr(
                 gt = s.boxes(key, categories, min_pixels)
                 n_boxes += len(gt.labels)
                 labels.append({k: v.to(device) for k, v in _targets(gt, w, h, bool(flip)).items()})
-            if bank is not None:
-                x = torch.from_numpy(bank[idx]).to(device)  # (B, 512, 7, 7)
+            if frozen:
+                rows = torch.from_numpy(idx + len(items) * flips.astype(np.int64))
+                levels = [_pixels(b[rows].to(device, torch.float32)) for b in trunk_bank]
+                with torch.autocast(device.type, dtype=torch.bfloat16, enabled=amp):
+                    out = forward_cached(model, levels, frozen, labels)
             else:
-                x = to_tensor(imgs, cfg.image_size).to(device)
-            with torch.autocast(device.type, dtype=torch.bfloat16, enabled=amp):
-                out = forward_detr(model, x, cfg.inputs, labels)
+                if bank is not None:
+                    x = torch.from_numpy(bank[idx]).to(device)  # (B, 512, 7, 7)
+                else:
+                    x = to_tensor(imgs, cfg.image_size).to(device)
+                with torch.autocast(device.type, dtype=torch.bfloat16, enabled=amp):
+                    out = forward_detr(model, x, cfg.inputs, labels)
             opt.zero_grad(set_to_none=True)
             out.loss.backward()
             if cfg.grad_clip > 0:

@@ -17,6 +17,7 @@ Outputs per scene (docs/perception.md):
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import time
 from collections.abc import Iterator
@@ -212,25 +213,42 @@ class ResNetStage(_CachedModels):
         model, sha = self._model(scene_dir.parent)
         device = resolve_device(self.cfg.device)
         bs = max(1, self.cfg.batch_size)
+        fuse = self.cfg.detector == "oracle" and self.cfg.fuse_oracle
+        categories = list(meta["categories"])
+        min_px = min_pixels_of(meta)
+        n_det = 0
         with (
             SceneImages(scene_dir) as s,
             atomic_path(scene_dir / RESNET_FILE) as tmp,
             h5py.File(tmp, "w") as f,
+            contextlib.ExitStack() as stack,
             _progress(len(s.keys), f"resnet18 {scene_dir.name}", self.cfg.progress) as bar,
         ):
             f.attrs["weights_sha256"] = sha
             f.attrs["layout"] = "per key (1,512,7,7) float16, ResNet-18 layer4 at 224x224"
+            det = None
+            if fuse:  # the oracle detections from this pass's layer3 (see fuse_oracle)
+                det = stack.enter_context(
+                    h5py.File(stack.enter_context(atomic_path(scene_dir / DETECTION_FILE)), "w")
+                )
+                _detection_attrs(det, ORACLE_LABEL, categories)
+                det.attrs["resnet_weights_sha256"] = sha
             for i in range(0, len(s.keys), bs):
                 keys = s.keys[i : i + bs]
-                _, c4 = extract_features(
-                    model, [s.image(k) for k in keys], device, self.cfg.use_bf16(device)
-                )
+                imgs = [s.image(k) for k in keys]
+                c3, c4 = extract_features(model, imgs, device, self.cfg.use_bf16(device))
                 maps = c4.numpy().astype(np.float16)  # (B, 512, 7, 7)
                 for j, k in enumerate(keys):
                     f.create_dataset(k, data=maps[j : j + 1])
+                if det is not None:
+                    rows = _oracle_rows(s, keys, imgs, c3, categories, min_px)
+                    n_det += _write_rows(det, keys, rows)
                 bar.update(len(keys))
             n = len(s.keys)
-        return {"views": n, "seconds": round(time.perf_counter() - t0, 3)}
+        info: dict[str, Any] = {"views": n, "seconds": round(time.perf_counter() - t0, 3)}
+        if fuse:
+            info["oracle_detections"] = n_det
+        return info
 
 
 class DetectionStage(_CachedModels):
@@ -282,7 +300,8 @@ class DetectionStage(_CachedModels):
             device = resolve_device(self.cfg.device)
             entry: dict[str, Any] = {}
             if self.cfg.detector == "oracle":
-                entry["resnet"], _ = load_resnet(root, device)
+                entry["resnet"], rprov = load_resnet(root, device)
+                entry["resnet_sha256"] = str(rprov.get("weights_sha256", ""))
             else:
                 from cogrnav.perception.detr import inputs_of, load_detr
 
@@ -307,7 +326,62 @@ class DetectionStage(_CachedModels):
                 "DETR, `cogrnav detector export`) so every scene uses the same detector"
             )
         models = self._models(scene_dir.parent)
+        if self.cfg.detector == "oracle" and self.cfg.fuse_oracle:
+            done = _fused_oracle_file(scene_dir, models["resnet_sha256"])
+            if done is not None:
+                return {**done, "fused": True, "seconds": round(time.perf_counter() - t0, 3)}
         return write_detections(scene_dir, meta, self.cfg, models, self.label, t0)
+
+
+def _fused_oracle_file(scene_dir: Path, sha: str) -> dict[str, Any] | None:
+    """``{views, detections}`` of the oracle file the ``resnet18`` stage wrote for ``scene_dir``
+    with weights ``sha`` (``fuse_oracle``), or None when there is none to reuse (a dataset
+    baked before fusion, other weights, or another detector's file)."""
+    path = Path(scene_dir) / DETECTION_FILE
+    if not path.is_file() or not sha:
+        return None
+    with h5py.File(path, "r") as f:
+        if f.attrs.get("detector") != ORACLE_LABEL or f.attrs.get("resnet_weights_sha256") != sha:
+            return None
+        with SceneImages(Path(scene_dir)) as s:
+            if set(f.keys()) != set(s.keys):
+                return None
+            n = len(s.keys)
+        return {"views": n, "detections": int(sum(len(f[k]["labels"]) for k in f))}
+
+
+def _detection_attrs(f: Any, label: str, categories: list[str]) -> None:
+    f.attrs["detector"] = label
+    f.attrs["columns"] = DETECTION_COLUMNS
+    f.attrs["categories"] = ",".join(categories)
+
+
+def _oracle_rows(
+    s: SceneImages,
+    keys: list[str],
+    imgs: list[np.ndarray],
+    c3: torch.Tensor,
+    categories: list[str],
+    min_px: int,
+) -> list[dict[str, np.ndarray]]:
+    """Oracle rows of a batch from its layer3 maps ``c3`` (B, 256, 14, 14)."""
+    return [
+        oracle_detections(  # width, height of the stored image
+            s.boxes(k, categories, min_px), c3[j], img.shape[1], img.shape[0]
+        )
+        for j, (k, img) in enumerate(zip(keys, imgs, strict=True))
+    ]
+
+
+def _write_rows(f: Any, keys: list[str], rows: list[dict[str, np.ndarray]]) -> int:
+    """One group per key; returns the number of detections written."""
+    n = 0
+    for k, r in zip(keys, rows, strict=True):
+        g = f.create_group(k)
+        for name, arr in r.items():
+            g.create_dataset(name, data=arr)
+        n += len(r["labels"])
+    return n
 
 
 def write_detections(
@@ -337,9 +411,9 @@ def write_detections(
         h5py.File(tmp, "w") as f,
         _progress(len(s.keys), f"detr {scene_dir.name}", cfg.progress) as bar,
     ):
-        f.attrs["detector"] = label
-        f.attrs["columns"] = DETECTION_COLUMNS
-        f.attrs["categories"] = ",".join(categories)
+        _detection_attrs(f, label, categories)
+        if "resnet" in models:
+            f.attrs["resnet_weights_sha256"] = models.get("resnet_sha256", "")
 
         def batches() -> Iterator[tuple[list[str], list[dict[str, np.ndarray]]]]:
             if "resnet" in models:
@@ -347,15 +421,7 @@ def write_detections(
                     keys = s.keys[i : i + bs]
                     imgs = [s.image(k) for k in keys]
                     c3 = extract_layer3(models["resnet"], imgs, device, cfg.use_bf16(device))
-                    yield (
-                        keys,
-                        [
-                            oracle_detections(  # width, height of the stored image
-                                s.boxes(k, categories, min_px), c3[j], img.shape[1], img.shape[0]
-                            )
-                            for j, (k, img) in enumerate(zip(keys, imgs, strict=True))
-                        ],
-                    )  # c3: (B, 256, 14, 14)
+                    yield keys, _oracle_rows(s, keys, imgs, c3, categories, min_px)
                 return
             w, h = s.image_size()
             sig = uses_sigmoid(models["detr"])
@@ -380,11 +446,7 @@ def write_detections(
                 )
 
         for keys, rows in batches():
-            for k, r in zip(keys, rows, strict=True):
-                g = f.create_group(k)
-                for name, arr in r.items():
-                    g.create_dataset(name, data=arr)
-                n_det += len(r["labels"])
+            n_det += _write_rows(f, keys, rows)
             bar.update(len(keys))
         n = len(s.keys)
     return {"views": n, "detections": n_det, "seconds": round(time.perf_counter() - t0, 3)}

@@ -297,6 +297,7 @@ def _resnet_from_images(
 
     pcfg = PerceptionConfig.preset("smoke")
     pcfg.resnet_weights = Path(weights)
+    pcfg.fuse_oracle = False  # the release's own detections stay; there are no gt boxes anyway
     pcfg.device = device  # type: ignore[assignment]
     pcfg.progress = progress
     run_stage(ResNetStage(pcfg), out, meta, todo, workers=1, progress=progress)

@@ -93,6 +93,13 @@ class Policy:
         self.env: Any = None
         self.decode = "greedy"
         self._gen: torch.Generator | None = None
+        self.pair_cache = True
+        """In ``indices`` mode with the agent in eval mode, compute the (view, target) part of a
+        step (:meth:`Agent.view_target_features`) once per pair and reuse it: in an evaluation,
+        episodes revisit the same views for the same target. False = the full forward each
+        step. The cache is cleared by :meth:`bind`, :meth:`set_prior` and :meth:`clear_cache`
+        (call the last after changing the agent's weights in place)."""
+        self._pairs: _PairCache | None = None
 
     def set_decode(self, decode: str, seed: int = 0) -> None:
         """``greedy`` (argmax) or ``sample`` (a draw from pi(.|s), reproducible from ``seed``:
@@ -125,12 +132,18 @@ class Policy:
         with torch.no_grad():
             self.agent.prior.copy_(m.to(self.agent.prior.device))
         self.info["prior_override"] = label or "custom"
+        self.clear_cache()
+
+    def clear_cache(self) -> None:
+        """Forget the cached (view, target) features (see :attr:`pair_cache`)."""
+        self._pairs = None
 
     def bind(self, env: Any) -> None:
         """Attach to a batched env; in ``indices`` mode gather its scenes' resident features."""
         self.hidden = None
         self.store = None
         self.env = env
+        self.clear_cache()
         if getattr(env, "indices", False):
             from cogrnav.envs.features import cached_store
             from cogrnav.precision import store_dtype
@@ -164,20 +177,63 @@ class Policy:
                     "Policy: an observations='indices' batch needs bind(env) first (the store)"
                 )
             dtype = self.store.dtype if self.amp is not None else torch.float32
+            if self.pair_cache and not self.agent.training:
+                return self._logits_cached(obs, done_mask, dtype)
             t = self.store.observe(obs, dtype)
         else:
             t = obs_to_torch(obs, self.device)
-        b = int(t["target"].shape[0])
-        if self.hidden is None or self.hidden[0].shape[0] != b:
-            self.hidden = self.agent.initial_state(b, self.device)
-        start = t["prev_action"] == NO_ACTION
-        if done_mask is not None:
-            start = start | torch.as_tensor(np.asarray(done_mask), device=self.device).bool()
-        self.hidden = reset_hidden(self.hidden, start)
+        hidden = self._reset_starts(t["prev_action"], done_mask)
         from cogrnav.precision import autocast
 
         with autocast(self.device, self.amp):
-            logits, _, self.hidden = self.agent(t, self.hidden)
+            logits, _, self.hidden = self.agent(t, hidden)
+        return logits.float()
+
+    def _reset_starts(self, prev_action: Tensor, done_mask: np.ndarray | Tensor | None) -> Hidden:
+        """The recurrent state with episode starts zeroed (a new one when B changed)."""
+        b = int(prev_action.shape[0])
+        hidden = self.hidden
+        if hidden is None or hidden[0].shape[0] != b:
+            hidden = self.agent.initial_state(b, self.device)
+        start = prev_action == NO_ACTION
+        if done_mask is not None:
+            start = start | torch.as_tensor(np.asarray(done_mask), device=self.device).bool()
+        return reset_hidden(hidden, start)
+
+    def _logits_cached(
+        self, obs: Mapping[str, Any], done_mask: np.ndarray | Tensor | None, dtype: torch.dtype
+    ) -> Tensor:
+        """:meth:`_logits` in indices mode with the (view, target) features cached: only pairs
+        not seen before run the graph and fusion (one sub-batch); the LSTM step runs on all."""
+        from cogrnav.precision import autocast
+
+        view = _np64(obs["view"])
+        target = _np64(obs["target"])
+        if self._pairs is None:
+            self._pairs = _PairCache(self.store.num_views, self.agent.num_targets)
+        pairs = self._pairs
+        keys = view * pairs.num_targets + target
+        rows = pairs.table[keys]
+        miss = np.flatnonzero(rows < 0)
+        if len(miss):
+            _, first = np.unique(keys[miss], return_index=True)
+            new = miss[first]  # one row per unseen pair
+            sub = {
+                k: np.asarray(_as_numpy(obs[k]))[new]
+                for k in ("view", "target", "target_category", "prev_action")
+            }
+            with autocast(self.device, self.amp):
+                feats = self.agent.view_target_features(self.store.observe(sub, dtype))
+            pairs.add(keys[new], feats)
+            rows = pairs.table[keys]
+        small = {
+            "prev_action": torch.as_tensor(_np64(obs["prev_action"]), device=self.device),
+            "target": torch.as_tensor(target, device=self.device),
+        }
+        hidden = self._reset_starts(small["prev_action"], done_mask)
+        features = pairs.rows(torch.as_tensor(rows, device=self.device))
+        with autocast(self.device, self.amp):
+            logits, _, self.hidden = self.agent.step_from_features(features, small, hidden)
         return logits.float()
 
     def _logits_active(
@@ -219,6 +275,42 @@ class Policy:
         return logits.argmax(-1).cpu().numpy().astype(np.int64)
 
     __call__ = act
+
+
+def _as_numpy(x: Any) -> np.ndarray:
+    return x.cpu().numpy() if isinstance(x, Tensor) else np.asarray(x)
+
+
+def _np64(x: Any) -> np.ndarray:
+    return _as_numpy(x).astype(np.int64, copy=False)
+
+
+class _PairCache:
+    """Rows of :meth:`Agent.view_target_features` by (view, target): ``table`` (V * T,) int64
+    maps ``view * T + target`` to a row of ``buf`` (-1 = not computed yet); ``buf`` grows by
+    doubling."""
+
+    def __init__(self, num_views: int, num_targets: int) -> None:
+        self.num_targets = int(num_targets)
+        self.table = np.full(int(num_views) * self.num_targets, -1, dtype=np.int64)
+        self.buf: Tensor | None = None
+        self.n = 0
+
+    def add(self, keys: np.ndarray, feats: Tensor) -> None:
+        k = len(keys)
+        if self.buf is None:
+            self.buf = feats.new_empty((max(1024, 2 * k), feats.shape[-1]))
+        elif self.n + k > len(self.buf):
+            grown = self.buf.new_empty((max(2 * len(self.buf), self.n + k), self.buf.shape[-1]))
+            grown[: self.n] = self.buf[: self.n]
+            self.buf = grown
+        self.buf[self.n : self.n + k] = feats
+        self.table[keys] = np.arange(self.n, self.n + k)
+        self.n += k
+
+    def rows(self, idx: Tensor) -> Tensor:
+        assert self.buf is not None
+        return self.buf.index_select(0, idx)
 
 
 def load_policy(path: Path | str, device: str | torch.device = "cpu") -> Policy:

@@ -1,0 +1,91 @@
+"""RT-DETR training step with the whole backbone trained vs a frozen, cached trunk, side by side.
+
+    python benchmarks/bench_detector_trunk.py --threads 2
+
+Times one training step of the quick preset's RT-DETR (batch 16 at 224 px, bf16 autocast where
+the CPU has it, synthetic labels; forward with loss, backward, AdamW) for each
+``DetrTrainConfig.frozen_stages`` value, in one run, on random inputs (the cost does not depend
+on the pixels). ``frozen_stages = 0`` decodes nothing either, so the ratios are the model's
+alone; real training with 0 also decodes and resizes 16 JPEGs a step, which a cached trunk
+does not.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import time
+
+import numpy as np
+import torch
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--repeats", type=int, default=6, help="timed steps per setting (1 warm-up)")
+    ap.add_argument("--rounds", type=int, default=2, help="interleaved rounds over the settings")
+    ap.add_argument("--frozen", type=int, nargs="+", default=[0, 2, 3, 4])
+    ap.add_argument("--no-bf16", action="store_true", help="float32 instead of bf16 autocast")
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    from cogrnav.perception.config import PerceptionConfig
+    from cogrnav.perception.detr import (
+        build_detr,
+        fast_layout,
+        forward_cached,
+        trunk_prefix,
+    )
+
+    base = PerceptionConfig.preset("quick").detr
+    cats = [f"c{i}" for i in range(22)]
+    amp = not args.no_bf16
+    g = torch.Generator().manual_seed(0)
+    x = torch.randn(16, 3, 224, 224, generator=g).contiguous(memory_format=torch.channels_last)
+    labels = [
+        {"class_labels": torch.randint(0, 22, (3,), generator=g),
+         "boxes": torch.rand(3, 4, generator=g) * 0.3 + 0.2}
+        for _ in range(16)
+    ]  # fmt: skip
+    setups = {}
+    for k in args.frozen:
+        cfg = dataclasses.replace(base, frozen_stages=k)
+        torch.manual_seed(0)
+        m = fast_layout(build_detr(cfg, cats).train())
+        if k:
+            net = m.model.backbone.model
+            for mod in [net.embedder, *net.encoder.stages[:k]]:
+                mod.requires_grad_(False)
+            with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=amp):
+                levels = [f.float().contiguous(memory_format=torch.channels_last)
+                          for f in trunk_prefix(m, x, k)]  # fmt: skip
+        else:
+            levels = []
+        opt = torch.optim.AdamW([p for p in m.parameters() if p.requires_grad], foreach=True)
+        setups[k] = (m, opt, levels)
+    times: dict[int, list[float]] = {k: [] for k in args.frozen}
+    for _ in range(args.rounds):
+        for k, (m, opt, levels) in setups.items():
+            for r in range(args.repeats + 1):
+                t0 = time.perf_counter()
+                with torch.autocast("cpu", dtype=torch.bfloat16, enabled=amp):
+                    out = (
+                        forward_cached(m, levels, k, labels)
+                        if k
+                        else m(pixel_values=x, labels=labels)
+                    )
+                opt.zero_grad()
+                out.loss.backward()
+                opt.step()
+                if r:  # the first step of each round warms the caches up
+                    times[k].append(time.perf_counter() - t0)
+    ref = float(np.median(times[args.frozen[0]]))
+    print(f"torch threads {args.threads}, bf16 {amp}, batch 16 at 224 px")
+    print(f"{'frozen_stages':>14} {'ms/step':>9} {'images/s':>9} {'speed-up':>9}")
+    for k, t in times.items():
+        med = float(np.median(t))
+        print(f"{k:>14} {1e3 * med:9.0f} {16 / med:9.1f} {ref / med:8.2f}x")
+
+
+if __name__ == "__main__":
+    main()

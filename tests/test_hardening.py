@@ -519,3 +519,23 @@ def test_a3c_workers_exit_when_the_trainer_is_killed(
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+def test_bake_room_scale_is_recorded_and_checked(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``cogrnav bake --room-scale`` reaches the scenes, dataset.json and the world stage's
+    fingerprint; a resume with another scale and a RoboThor bake are refused."""
+    out = tmp_path / "d"
+    args = ["bake", "--out", str(out), "--scenes", "FloorPlan426", "--no-perception",
+            "--no-progress", "--no-episodes", "--workers", "1"]  # fmt: skip
+    assert main([*args, "--room-scale", "2.5"]) == 0
+    meta = json.loads((out / "dataset.json").read_text())
+    assert meta["room_scale"] == 2.5
+    scene = json.loads((out / "FloorPlan426" / "scene.json").read_text())
+    assert scene["meta"]["room_scale"] == 2.5
+    assert len(scene["reachable"]) > 120  # a smoke-sized bathroom has about 55-85 points
+    assert main(args) == 1 and "'room_scale' is 2.5" in _err(capsys)
+    rc = main(["bake", "--out", str(tmp_path / "r"), "--family", "robothor", "--room-scale", "2",
+               "--no-perception", "--no-progress"])  # fmt: skip
+    assert rc == 2 and "AI2-Thor-like rooms only" in _err(capsys)

@@ -369,3 +369,30 @@ def test_generation_speed() -> None:
     per_scene = (time.perf_counter() - t0) / len(names)
     print(f"{per_scene * 1000:.0f} ms per scene")
     assert per_scene < 1.0
+
+
+# ----------------------------------------------------------------------------- room scale
+def test_room_scale_enlarges_ithor_rooms_and_keeps_scale_one() -> None:
+    """``room_scale`` (the diagnostics' search world) multiplies the reachable area; 1.0 is the
+    lineage-sized room, draw for draw."""
+    names = ["FloorPlan27", "FloorPlan228", "FloorPlan329", "FloorPlan430"]
+    for n in names:
+        base = generate(n)
+        assert _digest(generate(n, room_scale=1.0)) == _digest(base)
+        assert "room_scale" not in base.meta
+        big = generate(n, room_scale=3.0)
+        assert big.meta["room_scale"] == 3.0
+        assert 2.2 * len(base.reachable) <= len(big.reachable) <= 4.0 * len(base.reachable), n
+        assert scene_problems(big) == []
+        # Same recipes: the large room keeps the room type's must-have furniture and targets.
+        assert big.room_type == base.room_type
+        assert {"Fridge", "Sofa", "Bed", "Toilet"} & big.types() == (
+            {"Fridge", "Sofa", "Bed", "Toilet"} & base.types()
+        )
+    assert _digest(generate("FloorPlan27", room_scale=3.0)) == _digest(
+        generate("FloorPlan27", room_scale=3.0)
+    )
+    with pytest.raises(ValueError, match="FloorPlanN"):
+        generate("Test_1_1", room_scale=2.0)
+    with pytest.raises(ValueError, match="room_scale"):
+        generate("FloorPlan1", room_scale=20.0)

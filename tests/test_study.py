@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -201,6 +202,29 @@ def test_study_diagnose_command(smoke_root: Path, tmp_path: Path) -> None:
     assert {s["target"] for s in d["start_statistics"]} <= _targets()
     assert (out / "diagnostics.png").stat().st_size > 1000
     assert "| cooc[scenes] |" in p.stdout
+
+
+def test_diagnose_targets_keeps_only_their_episodes(smoke_root: Path, tmp_path: Path) -> None:
+    from cogrnav.envs.episodes import episode_path, load_episode_list, make_episode_list
+    from cogrnav.errors import UsageError
+    from cogrnav.evaluate.diagnose import DiagnoseConfig, diagnose
+    from cogrnav.offline.reader import OfflineDataset
+
+    ds = OfflineDataset(smoke_root)
+    if episode_path(ds.root, "test").exists():
+        eps = load_episode_list(ds.root, "test")
+    else:
+        eps = make_episode_list(ds, "test")
+    counts = Counter(e.target for e in eps)
+    keep = sorted(counts)[:2]
+    cfg = DiagnoseConfig(data=smoke_root, out=tmp_path / "d", seeds=[0], targets=keep,
+                         progress=False, quiet=True)  # fmt: skip
+    d = diagnose(cfg)
+    assert d["episodes"] == sum(counts[t] for t in keep) < len(eps)
+    assert {s["target"] for s in d["start_statistics"]} == set(keep)
+    assert f"(targets: {', '.join(keep)})" in (tmp_path / "d" / "diagnostics.md").read_text()
+    with pytest.raises(UsageError, match="not a target"):
+        diagnose(DiagnoseConfig(data=smoke_root, out=tmp_path / "e", targets=["Sofa2"]))
 
 
 def _targets() -> set[str]:

@@ -56,6 +56,7 @@ import tyro
 
 from cogrnav.categories import object_type
 from cogrnav.envs.core import EnvConfig
+from cogrnav.envs.episodes import Episode
 from cogrnav.envs.vector import BatchedObjectNav
 from cogrnav.evaluate.agents import OracleAgent, RandomAgent
 from cogrnav.offline.actions import DONE, MOVE_AHEAD, ROTATE_LEFT, ROTATE_RIGHT
@@ -80,6 +81,9 @@ class DiagnoseConfig:
     unshifted world the agent would have trained in."""
     split: str = "test"
     """Split whose fixed episode list (ROOT/episodes/SPLIT.jsonl, else the generated one) is used."""
+    targets: list[str] = field(default_factory=list)
+    """Only the episodes of these target categories (e.g. the small objects a co-occurrence
+    prior could point at: ``--targets CellPhone RemoteControl ...``); empty = every episode."""
     priors: list[Path] = field(default_factory=list)
     """More prior files (cogrnav-prior/1) to give the co-occurrence agent, e.g. the embedding
     stand-in or an LLM prior: each adds a row ``cooc[<file stem>]``."""
@@ -457,6 +461,23 @@ def _agents(cfg: DiagnoseConfig, ds: OfflineDataset) -> tuple[dict[str, Any], di
     return rows, priors
 
 
+def _only_targets(episodes: list[Episode], targets: list[str], ds: OfflineDataset) -> list[Episode]:
+    """The episodes whose target is in ``targets``; a usage error naming the family's targets
+    for an unknown name, or when none is left."""
+    from cogrnav.errors import UsageError
+
+    unknown = sorted(set(targets) - set(ds.family.targets))
+    if unknown:
+        raise UsageError(
+            f"--targets: {', '.join(unknown)} not a target of the {ds.family.name} family "
+            f"({', '.join(ds.family.targets)})"
+        )
+    keep = [e for e in episodes if e.target in set(targets)]
+    if not keep:
+        raise UsageError(f"--targets {' '.join(targets)}: no episode of {ds.root} has them")
+    return keep
+
+
 def diagnose(cfg: DiagnoseConfig) -> dict[str, Any]:
     """Run the diagnostics; writes OUT/diagnostics.{json,md,png} and returns the JSON."""
     from cogrnav.envs.episodes import episode_path, load_episode_list, make_episode_list
@@ -469,6 +490,8 @@ def diagnose(cfg: DiagnoseConfig) -> dict[str, Any]:
         episodes = load_episode_list(ds.root, cfg.split)
     else:
         episodes = make_episode_list(ds, cfg.split)
+    if cfg.targets:
+        episodes = _only_targets(episodes, cfg.targets, ds)
     rows, priors = _agents(cfg, ds)
     fam = ds.family
     scenes_m = priors["scenes"].aligned(fam)
@@ -576,7 +599,9 @@ def markdown(d: dict[str, Any]) -> str:
     lines = [
         f"# World diagnostics: {d['dataset']} / {d['split']}",
         "",
-        f"{d['episodes']} fixed episodes; agents perceive {d['detections']}; "
+        f"{d['episodes']} fixed episodes"
+        + (f" (targets: {', '.join(d['config']['targets'])})" if d["config"].get("targets") else "")
+        + f"; agents perceive {d['detections']}; "
         f"{d['agents']['walk']['seeds']} seeds; {d['wall_s']:.0f} s on {d['machine']}. "
         "Scripted agents with idealised motion (shortest paths) and privileged Done: "
         "they measure the information in *where to go*, not a deployable policy.",

@@ -120,12 +120,26 @@ def rng_for(name: str, seed: int, stream: str) -> np.random.Generator:
     return np.random.default_rng(int.from_bytes(h[:8], "little"))
 
 
-def generate(name: str, seed: int = 0, shift: str | None = None) -> Scene:
-    """The scene called ``name`` (``FloorPlanN`` or ``Train_i_j``/``Val_i_j``/``Test_i_j``)."""
+def generate(name: str, seed: int = 0, shift: str | None = None, room_scale: float = 1.0) -> Scene:
+    """The scene called ``name`` (``FloorPlanN`` or ``Train_i_j``/``Val_i_j``/``Test_i_j``).
+
+    ``room_scale`` multiplies an AI2-Thor-like room's reachable-point target and accepted range
+    (so its floor area) by that factor; the furniture recipes and the small-object placement are
+    unchanged, so a larger room holds the same kinds of objects farther apart. 1 is the lineage's
+    room size and draws exactly the scenes of earlier versions. Only ``FloorPlanN`` scenes take
+    it: the apartments have their own footprints.
+    """
     sh = get_shift(shift)
+    if not (0.25 <= room_scale <= 8.0):
+        raise ValueError(f"room_scale must be in [0.25, 8], got {room_scale}")
     if re.fullmatch(r"FloorPlan\d+", name):
-        return _ithor_scene(name, seed, shift, sh)
+        return _ithor_scene(name, seed, shift, sh, room_scale)
     if re.fullmatch(r"(Train|Val|Test)_\d+_\d+", name):
+        if room_scale != 1.0:
+            raise ValueError(
+                f"{name}: room_scale applies to the AI2-Thor-like rooms (FloorPlanN) only; "
+                "bake the RoboThor-like apartments with room_scale 1"
+            )
         return _robothor_scene(name, seed, shift, sh)
     raise ValueError(
         f"unknown scene name {name!r}: expected FloorPlanN (N in 1-30, 201-230, 301-330, 401-430) or Train_i_j / Val_i_j / Test_i_j"
@@ -348,11 +362,13 @@ def _door(b: Builder, room: str, width: float) -> tuple[WallRun, float, float] |
     return run, u, width
 
 
-def _ithor_scene(name: str, seed: int, shift: str | None, sh: Shift | None) -> Scene:
+def _ithor_scene(
+    name: str, seed: int, shift: str | None, sh: Shift | None, room_scale: float = 1.0
+) -> Scene:
     room_type, index = ithor_room_of(name)
     rng = rng_for(name, seed, "layout")
-    lo, hi = REACH_RANGE[room_type]
-    target = float(rng.uniform(*REACH_TARGET[room_type]))
+    lo, hi = (v * room_scale for v in REACH_RANGE[room_type])
+    target = float(rng.uniform(*REACH_TARGET[room_type])) * room_scale
     free = FREE_FRACTION[room_type]
     # Targets every AI2-THOR room of this type has: those the layout places must be there (else
     # the attempt is redone); small ones are placed with a fallback receptacle.
@@ -388,7 +404,12 @@ def _ithor_scene(name: str, seed: int, shift: str | None, sh: Shift | None) -> S
         if not lo <= len(reach) <= hi:
             err += 1.0  # out of the accepted range: only if nothing better turns up
             rejects["size"] = rejects.get("size", 0) + 1
-        extra = {"door": None if door is None else _door_meta(door), "rejected_attempts": rejects}
+        extra: dict[str, Any] = {
+            "door": None if door is None else _door_meta(door),
+            "rejected_attempts": rejects,
+        }
+        if room_scale != 1.0:
+            extra["room_scale"] = room_scale
         if best is None or err < best[0]:
             best = (err, b, reach, extra, attempts)
         if err <= 0.2:

@@ -63,6 +63,10 @@ class BakeConfig:
     """Scene-generation seed (scenes are deterministic from (seed, name))."""
     shift: str | None = None
     """Placement shift for TEST scenes (cogrnav.scenes.SHIFTS); None = same distribution as train."""
+    room_scale: float = 1.0
+    """AI2-Thor-like rooms only: multiply each room's floor area (reachable points) by this
+    factor, keeping its furniture and small objects (cogrnav.scenes.generate). 1 = the
+    lineage-sized rooms. Larger rooms are the diagnostics' search world (docs/study.md)."""
     image_size: int | None = None
     """Square image size in pixels; default: the preset's."""
     image_format: Literal["jpeg", "png"] = "jpeg"
@@ -216,6 +220,7 @@ def _meta_for(
         "seed": cfg.seed,
         "preset": cfg.preset,
         "shift": cfg.shift,
+        **({"room_scale": cfg.room_scale} if cfg.room_scale != 1.0 else {}),
         "image_size": [size, size],
         "fov": world.fov,
         "camera_height": 1.5,
@@ -296,7 +301,7 @@ def _load_or_init_meta(root: Path, fresh: dict[str, Any]) -> dict[str, Any]:
             f"{fresh.get('split_scheme')!r}. Bake into a new --out folder, or pass "
             f"--split-scheme {old['split_scheme']} to continue the old dataset."
         )
-    for k in ("family", "seed", "image_size", "shift"):
+    for k in ("family", "seed", "image_size", "shift", "room_scale"):
         if old.get(k) != fresh.get(k):
             raise SystemExit(
                 f"{path}: field {k!r} is {old.get(k)!r} but this bake asks for {fresh.get(k)!r}. "
@@ -338,6 +343,7 @@ def stage_fingerprint(cfg: BakeConfig, stage: str, size: int) -> dict[str, Any]:
         return {
             "source": cfg.source, "seed": cfg.seed, "shift": cfg.shift, "image_size": size,
             "image_format": cfg.image_format,
+            **({"room_scale": cfg.room_scale} if cfg.room_scale != 1.0 else {}),
         }  # fmt: skip
     if stage == "resnet18":
         w = cfg.resnet_weights
@@ -457,7 +463,7 @@ def make_stages(cfg: BakeConfig, size: int, world: WorldConfig) -> list[Stage]:
 
         stages = [Ai2ThorWorldStage(world)]
     else:
-        stages = [WorldStage(world, seed=cfg.seed, shift=cfg.shift)]
+        stages = [WorldStage(world, seed=cfg.seed, shift=cfg.shift, room_scale=cfg.room_scale)]
     if cfg.perception:
         from cogrnav.perception.config import PerceptionConfig
         from cogrnav.perception.stages import make_stages as perception_stages
@@ -493,7 +499,15 @@ def bake(cfg: BakeConfig) -> list[Path]:
 
     check_range("--workers", cfg.workers, low=0)
     check_range("--image-size", cfg.image_size)
+    if cfg.room_scale != 1.0 and not 0.25 <= cfg.room_scale <= 8.0:
+        raise UsageError(f"--room-scale must be in [0.25, 8], got {cfg.room_scale}")
     for root, fam, splits, size in resolve(cfg):
+        if cfg.room_scale != 1.0 and (fam != "ithor" or cfg.source != "synthetic"):
+            raise UsageError(
+                f"--room-scale {cfg.room_scale:g} applies to the embedded AI2-Thor-like rooms "
+                f"only (here: --source {cfg.source}, family {fam}); pass --family ithor and "
+                "leave --source at synthetic, or drop --room-scale"
+            )
         world = WorldConfig(image_size=(size, size), image_format=cfg.image_format)
         check_out_dir(root, cfg.force, (root / "dataset.json").is_file())
         root.mkdir(parents=True, exist_ok=True)

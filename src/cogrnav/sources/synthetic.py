@@ -273,10 +273,13 @@ class WorldStage:
         "images.hdf5",
     )
 
-    def __init__(self, cfg: WorldConfig, seed: int = 0, shift: str | None = None) -> None:
+    def __init__(
+        self, cfg: WorldConfig, seed: int = 0, shift: str | None = None, room_scale: float = 1.0
+    ) -> None:
         self.cfg = cfg
         self.seed = seed
         self.shift = shift
+        self.room_scale = room_scale
 
     def prepare(self, root: Path, meta: dict[str, Any], scene_names: list[str]) -> dict[str, Any]:
         return {
@@ -284,6 +287,7 @@ class WorldStage:
             "renderer": "cogrnav.render (moderngl, EGL)",
             "seed": self.seed,
             "shift": self.shift,
+            **({"room_scale": self.room_scale} if self.room_scale != 1.0 else {}),
             "image_format": self.cfg.image_format,
         }
 
@@ -293,5 +297,5 @@ class WorldStage:
         name = scene_dir.name
         split = next((s for s, names in meta["splits"].items() if name in names), None)
         shift = self.shift if split == "test" else None
-        scene = generate(name, seed=self.seed, shift=shift)
+        scene = generate(name, seed=self.seed, shift=shift, room_scale=self.room_scale)
         return bake_world_scene(scene, scene_dir, self.cfg)

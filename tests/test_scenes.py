@@ -289,6 +289,19 @@ def test_inverted_shift_moves_laptops_off_their_usual_receptacles(
         assert a.reachable == b.reachable
 
 
+def test_sharp_shift_concentrates_laptops_on_their_usual_receptacle(
+    ithor_scenes: dict[str, Scene],
+) -> None:
+    names = ithor_scene_names("LivingRoom") + ithor_scene_names("Bedroom")
+    base = [ithor_scenes[n] for n in names]
+    sharp = [generate(n, shift="sharp") for n in names]
+    usual = max(("Desk", "Bed", "Sofa", "DiningTable", "CoffeeTable"),
+                key=lambda r: _laptops_on(base, r))  # fmt: skip
+    assert _laptops_on(sharp, usual) > _laptops_on(base, usual) + 0.08
+    for a, b in zip(base, sharp, strict=True):  # furniture unchanged
+        assert a.reachable == b.reachable
+
+
 def test_inverted_rooms_shift_moves_small_objects_to_other_room_types() -> None:
     def kitchen_share(shift: str | None) -> float:
         n = k = 0

@@ -4,7 +4,9 @@
 
 Each folder holds a diagnostics.json; a row per folder (its perception setting) with the SR/SPL of
 the scripted agents on all episodes and on the hidden-start ones, and the paired gaps of the
-scene-statistics prior and of the positive control over a random choice of seen object.
+scene-statistics prior and of the positive control over a random choice of seen object; then a
+row per folder with the SPL gaps of the training rooms' prior, the ceiling prior (read from the
+evaluated rooms) and the positive control on the hidden-start episodes.
 """
 
 from __future__ import annotations
@@ -44,6 +46,20 @@ def main(folders: list[str]) -> None:
             f"| {d['detections']} | {gap(d, 'SR: cooc[scenes] - cooc[uniform]' + h)} | "
             f"{gap(d, 'SPL: cooc[scenes] - cooc[uniform]' + h)} | "
             f"{gap(d, 'SR: cooc[nearest] - cooc[uniform]' + h)} | "
+            f"{gap(d, 'SPL: cooc[nearest] - cooc[uniform]' + h)} |"
+        )
+    print()
+    # One row per folder (its name says the world), the three priors' SPL gaps side by side:
+    # the training rooms' prior, the ceiling read from the evaluated rooms, the positive control.
+    print("| folder | episodes | hidden start | SPL: scenes - uniform | SPL: test-rooms - uniform | "
+          "SPL: nearest - uniform |")  # fmt: skip
+    print("|---|---|---|---|---|---|")
+    for name, d in ds:
+        h = " (hidden start)"
+        print(
+            f"| {name} | {d['episodes']} | {d['agents']['walk']['n_hidden']} | "
+            f"{gap(d, 'SPL: cooc[scenes] - cooc[uniform]' + h)} | "
+            f"{gap(d, 'SPL: cooc[test-rooms] - cooc[uniform]' + h)} | "
             f"{gap(d, 'SPL: cooc[nearest] - cooc[uniform]' + h)} |"
         )
     print()

@@ -593,6 +593,8 @@ class SmallObjectPlacer:
                 return affinity if base > 0 else 0.0
             if s.invert and base > 0 and child != "Television":
                 base = 1.0 / base
+            if s.sharpen != 1.0 and base > 0 and child != "Television":
+                base = base**s.sharpen
             base *= s.factor(child, table.canonical(rec.type))
         return base * affinity
 

@@ -11,7 +11,8 @@ A shift multiplies ProcTHOR's p(child | receptacle) by per-(child, receptacle) f
 (``receptacle_scale``), can override the presence probability of a child type per room type
 (``presence``), ``uniform=True`` drops the co-occurrence entirely (every receptacle with a
 free top that may hold the type in AI2-THOR at all is equally likely), and ``invert=True``
-turns it upside down (weight 1 / p: the receptacle a type is rarest on becomes its likeliest).
+turns it upside down (weight 1 / p: the receptacle a type is rarest on becomes its likeliest);
+``sharpen=k`` raises p to the k-th power, concentrating each type on its typical receptacles.
 """
 
 from __future__ import annotations
@@ -36,6 +37,9 @@ class Shift:
     """Invert the co-occurrence table: weight 1 / p(child | receptacle) over the receptacles that
     may hold the child at all, so training co-occurrence points the wrong way for every small
     object."""
+    sharpen: float = 1.0
+    """Raise p(child | receptacle) to this power (> 1: each small object concentrates on the
+    receptacles it is most typical of, so co-occurrence says more about where it is)."""
     invert_rooms: bool = False
     """In multi-room scenes (the apartments), put each small object in a room with weight
     1 - f(room type, child) instead of f, its AI2-THOR room frequency: mugs leave the kitchen."""
@@ -101,6 +105,16 @@ SHIFTS: dict[str, Shift] = {
         ),
         invert=True,
         invert_rooms=True,
+    ),
+    "sharp": Shift(
+        description=(
+            "Co-occurrence made specific: p(child | receptacle) raised to the 4th power, so each "
+            "small object sits on its most typical receptacle types (a laptop on a desk, a pan "
+            "on a stove) far more often than in AI2-THOR. Not a shift away from the training "
+            "distribution but a sharper one: the world diagnostics' test of whether specific "
+            "placements let a co-occurrence prior help."
+        ),
+        sharpen=4.0,
     ),
 }
 

@@ -274,32 +274,35 @@ def test_fig1_shift_moves_laptops_to_beds(ithor_scenes: dict[str, Scene]) -> Non
     assert phones_fig1 > phones + 8
 
 
+def _laptop_rooms(
+    ithor_scenes: dict[str, Scene], shift: str
+) -> tuple[list[Scene], list[Scene], str]:
+    """Living rooms and bedrooms without and with ``shift``, and the laptops' usual receptacle;
+    asserts the shift kept the furniture."""
+    names = ithor_scene_names("LivingRoom") + ithor_scene_names("Bedroom")
+    base = [ithor_scenes[n] for n in names]
+    shifted = [generate(n, shift=shift) for n in names]
+    for a, b in zip(base, shifted, strict=True):
+        assert a.reachable == b.reachable
+    usual = max(("Desk", "Bed", "Sofa", "DiningTable", "CoffeeTable"),
+                key=lambda r: _laptops_on(base, r))  # fmt: skip
+    return base, shifted, usual
+
+
 def test_inverted_shift_moves_laptops_off_their_usual_receptacles(
     ithor_scenes: dict[str, Scene],
 ) -> None:
-    names = ithor_scene_names("LivingRoom") + ithor_scene_names("Bedroom")
-    base = [ithor_scenes[n] for n in names]
-    inv = [generate(n, shift="inverted") for n in names]
-    usual = max(("Desk", "Bed", "Sofa", "DiningTable", "CoffeeTable"),
-                key=lambda r: _laptops_on(base, r))  # fmt: skip
+    base, inv, usual = _laptop_rooms(ithor_scenes, "inverted")
     assert _laptops_on(inv, usual) < _laptops_on(base, usual) - 0.1
     # ... and rare places become common (side tables: none of 60 laptops before).
     assert _laptops_on(inv, "SideTable") > _laptops_on(base, "SideTable") + 0.15
-    for a, b in zip(base, inv, strict=True):  # furniture unchanged
-        assert a.reachable == b.reachable
 
 
 def test_sharp_shift_concentrates_laptops_on_their_usual_receptacle(
     ithor_scenes: dict[str, Scene],
 ) -> None:
-    names = ithor_scene_names("LivingRoom") + ithor_scene_names("Bedroom")
-    base = [ithor_scenes[n] for n in names]
-    sharp = [generate(n, shift="sharp") for n in names]
-    usual = max(("Desk", "Bed", "Sofa", "DiningTable", "CoffeeTable"),
-                key=lambda r: _laptops_on(base, r))  # fmt: skip
+    base, sharp, usual = _laptop_rooms(ithor_scenes, "sharp")
     assert _laptops_on(sharp, usual) > _laptops_on(base, usual) + 0.08
-    for a, b in zip(base, sharp, strict=True):  # furniture unchanged
-        assert a.reachable == b.reachable
 
 
 def test_inverted_rooms_shift_moves_small_objects_to_other_room_types() -> None:

@@ -25,6 +25,13 @@ def gap(d: dict, key: str) -> str:
     return f"{g['diff']:+.1f} [{g['lo']:+.1f}, {g['hi']:+.1f}]"
 
 
+def hidden_gaps(d: dict, *cols: tuple[str, str]) -> str:
+    """The rest of a table row: the (metric, agent) - cooc[uniform] gaps on hidden starts."""
+    return (
+        " | ".join(gap(d, f"{m}: cooc[{a}] - cooc[uniform] (hidden start)") for m, a in cols) + " |"
+    )
+
+
 def main(folders: list[str]) -> None:
     ds = [(Path(f).name, json.loads((Path(f) / "diagnostics.json").read_text())) for f in folders]
     print("| perception | hidden-start episodes | " + " | ".join(AGENTS) + " |")
@@ -41,12 +48,11 @@ def main(folders: list[str]) -> None:
           "SR gap nearest - uniform (hidden) | SPL gap (hidden) |")  # fmt: skip
     print("|---|---|---|---|---|")
     for _, d in ds:
-        h = " (hidden start)"
         print(
-            f"| {d['detections']} | {gap(d, 'SR: cooc[scenes] - cooc[uniform]' + h)} | "
-            f"{gap(d, 'SPL: cooc[scenes] - cooc[uniform]' + h)} | "
-            f"{gap(d, 'SR: cooc[nearest] - cooc[uniform]' + h)} | "
-            f"{gap(d, 'SPL: cooc[nearest] - cooc[uniform]' + h)} |"
+            f"| {d['detections']} | "
+            + hidden_gaps(
+                d, ("SR", "scenes"), ("SPL", "scenes"), ("SR", "nearest"), ("SPL", "nearest")
+            )
         )
     print()
     # One row per folder (its name says the world), the three priors' SPL gaps side by side:
@@ -55,12 +61,9 @@ def main(folders: list[str]) -> None:
           "SPL: nearest - uniform |")  # fmt: skip
     print("|---|---|---|---|---|---|")
     for name, d in ds:
-        h = " (hidden start)"
         print(
             f"| {name} | {d['episodes']} | {d['agents']['walk']['n_hidden']} | "
-            f"{gap(d, 'SPL: cooc[scenes] - cooc[uniform]' + h)} | "
-            f"{gap(d, 'SPL: cooc[test-rooms] - cooc[uniform]' + h)} | "
-            f"{gap(d, 'SPL: cooc[nearest] - cooc[uniform]' + h)} |"
+            + hidden_gaps(d, ("SPL", "scenes"), ("SPL", "test-rooms"), ("SPL", "nearest"))
         )
     print()
     for name, d in ds:

@@ -108,6 +108,7 @@ NOT_SMALL = {
     "Towel", "HandTowel", "Faucet", "ShowerCurtain", "ShowerHead", "Footstool",
 }  # fmt: skip
 MAX_ATTEMPTS = 30
+ROOM_SCALE_RANGE = (0.25, 8.0)  # floor-area factors generate() accepts (bake checks it up front)
 # Placed by the recipes (besides RECIPE_FURNITURE): fixtures on counters.
 LAYOUT_TYPES = {"Sink", "StoveBurner", "CounterTop", "Fridge"}
 
@@ -130,8 +131,9 @@ def generate(name: str, seed: int = 0, shift: str | None = None, room_scale: flo
     it: the apartments have their own footprints.
     """
     sh = get_shift(shift)
-    if not (0.25 <= room_scale <= 8.0):
-        raise ValueError(f"room_scale must be in [0.25, 8], got {room_scale}")
+    lo, hi = ROOM_SCALE_RANGE
+    if not lo <= room_scale <= hi:
+        raise ValueError(f"room_scale must be in [{lo:g}, {hi:g}], got {room_scale}")
     if re.fullmatch(r"FloorPlan\d+", name):
         return _ithor_scene(name, seed, shift, sh, room_scale)
     if re.fullmatch(r"(Train|Val|Test)_\d+_\d+", name):

@@ -499,8 +499,13 @@ def bake(cfg: BakeConfig) -> list[Path]:
 
     check_range("--workers", cfg.workers, low=0)
     check_range("--image-size", cfg.image_size)
-    if cfg.room_scale != 1.0 and not 0.25 <= cfg.room_scale <= 8.0:
-        raise UsageError(f"--room-scale must be in [0.25, 8], got {cfg.room_scale}")
+    from cogrnav.scenes.generator import ROOM_SCALE_RANGE
+
+    if not ROOM_SCALE_RANGE[0] <= cfg.room_scale <= ROOM_SCALE_RANGE[1]:
+        raise UsageError(
+            f"--room-scale must be in [{ROOM_SCALE_RANGE[0]:g}, {ROOM_SCALE_RANGE[1]:g}], "
+            f"got {cfg.room_scale}"
+        )
     for root, fam, splits, size in resolve(cfg):
         if cfg.room_scale != 1.0 and (fam != "ithor" or cfg.source != "synthetic"):
             raise UsageError(

@@ -23,11 +23,13 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import tyro
 
 if TYPE_CHECKING:
+    from multiprocessing.connection import Connection
+
     from cogrnav.train.config import TrainConfig
 
 log = logging.getLogger(__name__)
@@ -62,6 +64,11 @@ class RunConfig:
     """Training seeds (several give 95% intervals in the tables)."""
     trainer: Literal["batched", "a3c"] = "batched"
     """Batched synchronous trainer (fast) or the lineage's Hogwild A3C."""
+    jobs: int = 1
+    """Training runs at once, each in its own process at 1 torch thread (with the batched
+    trainer). 2 on a 2-core machine: two 1-thread runs side by side train faster than one
+    after the other (docs/benchmarks.md); the runs are the same as with 1. Progress bars are
+    off then; each run logs its own lines."""
     total_frames: int | None = None
     """Override the training preset's frames per run."""
     imitation_frames: int | None = None
@@ -111,6 +118,9 @@ class RunConfig:
         check_range("--imitation-frames", self.imitation_frames, low=0)
         check_range("--eval-episodes", self.eval_episodes, low=0)
         check_range("--checkpoint-every", self.checkpoint_every)
+        check_range("--jobs", self.jobs)
+        if self.jobs > 1 and self.trainer == "a3c":
+            raise UsageError("--jobs > 1 needs --trainer batched (A3C runs its own processes)")
         if not self.seeds:
             raise UsageError("--seeds needs at least one seed, e.g. --seeds 0 1")
         for s in self.seeds:
@@ -288,13 +298,199 @@ def train_student(run_dir: Path, s2: TrainConfig, teacher: Path, main_pr: Path) 
     )  # fmt: skip
 
 
+@dataclass(frozen=True)
+class TrainJob:
+    """One training run of the pipeline, with everything a worker process needs to do it."""
+
+    name: str
+    """Run folder name under OUT/runs (``cogr_s0``, ``pr_shuffled_s1``)."""
+    what: str
+    """A model variant, or ``pr`` (two stages, or a student of another PR row's teacher)."""
+    tcfg: TrainConfig
+    """The run's training config (``out`` = the run folder)."""
+    out: Path
+    """The pipeline's output folder (OUT)."""
+    main_pr: Path | None = None
+    """For a prior-ablation PR row: the main PR row of its seed, whose stage 1 it shares."""
+    device: str = "auto"
+    """Torch device of the scoring after training."""
+    progress: bool = True
+    """Progress bars of the training and the scoring."""
+
+    @property
+    def after(self) -> str | None:
+        """The job that must finish first: a prior-ablation row waits for its seed's main PR
+        row, whose teacher it distils (started together, it would train its own stage 1)."""
+        return self.main_pr.name if self.main_pr is not None else None
+
+
+def _train_job(
+    cfg: RunConfig, data: Path, out: Path, name: str, what: str, prior: Path, seed: int
+) -> TrainJob | None:
+    """The job of run ``{name}_s{seed}``, or None when it is already done. Refuses (SystemExit)
+    a run folder made from other inputs now, before any training starts."""
+    from cogrnav.train.config import preset as train_preset
+    from cogrnav.train.launch import pr_stage_configs
+    from cogrnav.train.run import read_run_info
+
+    run_dir = out / "runs" / f"{name}_s{seed}"
+    over = {
+        "data": data,
+        "out": run_dir,
+        "prior": prior,
+        "seed": seed,
+        "trainer": cfg.trainer,
+        "device": cfg.device,
+        "progress": cfg.progress,
+        "quiet": cfg.quiet,
+        "tags": {"pipeline": cfg.preset},
+    }
+    if cfg.total_frames:
+        over["total_frames"] = cfg.total_frames
+    if cfg.imitation_frames == 0:
+        over["imitation_coef"] = 0.0
+    elif cfg.imitation_frames is not None:
+        over["imitation_frames"] = cfg.imitation_frames
+    if cfg.eval_episodes is not None:
+        over["eval_episodes"] = cfg.eval_episodes or None
+    if cfg.checkpoint_every is not None:
+        over["checkpoint_every"] = cfg.checkpoint_every
+    over["eval_decode"] = cfg.eval_decode
+    over["eval_also_decode"] = cfg.eval_also_decode
+    tcfg = train_preset(cfg.preset, **over)
+    if cfg.glove_file is not None:
+        tcfg = dataclasses.replace(
+            tcfg, model=dataclasses.replace(tcfg.model, glove_file=str(cfg.glove_file))
+        )
+    job = TrainJob(name=run_dir.name, what=what, tcfg=tcfg, out=out, device=cfg.device,
+                   progress=cfg.progress)  # fmt: skip
+    if what == "pr":
+        s1, s2 = pr_stage_configs(dataclasses.replace(tcfg, out=run_dir))
+        check_reusable(run_dir / "stage2", s2)
+        if read_run_info(run_dir / "stage2").get("status") == "done":
+            return None
+        if name != "pr":
+            return dataclasses.replace(job, main_pr=out / "runs" / f"pr_s{seed}")
+        check_reusable(run_dir / "stage1", s1)
+        return job
+    tcfg = dataclasses.replace(tcfg, variant=what)
+    check_reusable(run_dir, tcfg)
+    if read_run_info(run_dir).get("status") == "done":
+        return None
+    return dataclasses.replace(job, tcfg=tcfg)
+
+
+def _score_runs(job: TrainJob, *runs: Path) -> None:
+    # Each run is scored (val selection, then test) as soon as it is trained, not all at the
+    # end: a long study killed or stopped half-way keeps usable results, and the report reuses
+    # these summaries (load_run re-selects only a missing or stale one).
+    from cogrnav.evaluate.report import ReportConfig, load_run
+
+    rcfg = ReportConfig(runs=[], out=job.out / "report", device=job.device, progress=job.progress)
+    for r in runs:
+        if (r / "checkpoints").is_dir():
+            load_run(r, rcfg)
+
+
+def run_job(job: TrainJob) -> None:
+    """Train (or resume) one run of the pipeline, then score it."""
+    from cogrnav.train.launch import pr_stage_configs, train, train_pr
+
+    run_dir = Path(job.tcfg.out)
+    if job.what != "pr":
+        train(dataclasses.replace(job.tcfg, resume=(run_dir / "config.json").exists()))
+        _score_runs(job, run_dir)
+        return
+    s1, s2 = pr_stage_configs(job.tcfg)
+    teacher = shared_teacher(job.main_pr, s1) if job.main_pr is not None else None
+    if teacher is not None and job.main_pr is not None:
+        # The prior ablation's rows share the main PR row's teacher (the same commonsense-free
+        # stage 1 of this seed): only the prior differs between them.
+        train_student(run_dir, s2, teacher, job.main_pr)
+        _score_runs(job, run_dir / "stage2")
+        return
+    check_reusable(run_dir / "stage1", s1)
+    train_pr(dataclasses.replace(job.tcfg, resume=(run_dir / "stage1" / "config.json").exists()))
+    _score_runs(job, run_dir / "stage1", run_dir / "stage2")
+
+
+def _job_process(job: TrainJob, conn: Connection, quiet: bool) -> None:
+    """A worker process of :func:`run_parallel`: one job at 1 torch thread; sends back None or
+    the exception that stopped it."""
+    import torch
+
+    from cogrnav.cli import setup_logging
+
+    setup_logging(quiet)
+    torch.set_num_threads(1)  # the scoring too; training sets its config's threads
+    try:
+        run_job(job)
+        conn.send(None)
+    except BaseException as e:  # noqa: BLE001 - re-raised by the parent, whatever it is
+        try:
+            conn.send(e)
+        except Exception:  # an exception that does not pickle
+            conn.send(RuntimeError(f"{type(e).__name__}: {e}"))
+    finally:
+        conn.close()
+
+
+def run_parallel(jobs: list[TrainJob], n: int, quiet: bool = False) -> None:
+    """Run ``jobs`` in order, ``n`` at a time, each in its own (spawned) process at 1 torch
+    thread, without progress bars (their lines would interleave). A job starts only after the
+    job it waits for (:attr:`TrainJob.after`) finished. When one fails, the others still running
+    are stopped (a stopped training resumes from its last checkpoint when the command is run
+    again) and its error is raised here."""
+    import multiprocessing as mp
+    from multiprocessing.connection import wait
+
+    ctx = mp.get_context("spawn")  # never fork a process that holds torch's thread pools
+    pending = [dataclasses.replace(j, progress=False,
+                                   tcfg=dataclasses.replace(j.tcfg, progress=False))
+               for j in jobs]  # fmt: skip
+    names = {j.name for j in jobs}
+    running: dict[int, tuple[Any, Connection, TrainJob, float]] = {}
+    finished: set[str] = set()
+    total = len(jobs)
+    try:
+        while pending or running:
+            for j in list(pending):
+                if len(running) >= n:
+                    break
+                if j.after in names and j.after not in finished:
+                    continue
+                recv, send = ctx.Pipe(duplex=False)
+                p = ctx.Process(target=_job_process, args=(j, send, quiet), name=j.name)
+                p.start()
+                send.close()
+                running[p.sentinel] = (p, recv, j, time.perf_counter())
+                pending.remove(j)
+                log.info(f"cogrnav run: {j.name} started ({len(running)} running, "
+                         f"{len(finished)} of {total} done)")  # fmt: skip
+            for sentinel in wait(list(running)):
+                p, recv, j, t0 = running.pop(int(sentinel))  # type: ignore[arg-type]
+                err = recv.recv() if recv.poll() else None
+                p.join()
+                if err is None and p.exitcode != 0:
+                    err = RuntimeError(f"the process of {j.name} died (exit code {p.exitcode})")
+                if err is not None:
+                    log.error(f"cogrnav run: {j.name} failed; stopping the other jobs "
+                              "(run the same command again to resume them)")  # fmt: skip
+                    raise err
+                finished.add(j.name)
+                log.info(f"cogrnav run: {j.name} done in {(time.perf_counter() - t0) / 60:.1f}"
+                         f" min ({len(finished)} of {total} done)")  # fmt: skip
+    finally:
+        for p, *_ in running.values():
+            p.terminate()
+        for p, *_ in running.values():
+            p.join()
+
+
 def run(cfg: RunConfig) -> Path:
     """Run the pipeline; returns the report folder."""
     from cogrnav.evaluate.report import ReportConfig, write_report
     from cogrnav.sources.bake import BakeConfig, bake
-    from cogrnav.train.config import preset as train_preset
-    from cogrnav.train.launch import train, train_pr
-    from cogrnav.train.run import read_run_info
 
     cfg.validate()
     t0 = time.perf_counter()
@@ -327,82 +523,20 @@ def run(cfg: RunConfig) -> Path:
         base = main_prior if src == "shuffled" else None
         priors[src] = build_prior(src, cfg.family, out / "priors", data, cfg.quiet, base=base)
 
-    def score(*runs: Path) -> None:
-        # Each run is scored (val selection, then test) as soon as it is trained, not all at
-        # the end: a long study killed or stopped half-way keeps usable results, and the report
-        # reuses these summaries (load_run re-selects only a missing or stale one).
-        from cogrnav.evaluate.report import load_run
-
-        rcfg = ReportConfig(runs=[], out=out / "report", device=cfg.device, progress=cfg.progress)
-        for r in runs:
-            if (r / "checkpoints").is_dir():
-                load_run(r, rcfg)
-
     _say("3/4 train")
-    jobs: list[tuple[str, str, Path, int]] = []  # (name, variant|pr, prior, seed)
+    jobs: list[TrainJob] = []
     for seed in cfg.seeds:
-        for v in cfg.variants:
-            jobs.append((v, v, main_prior, seed))
-        for label, p in list(priors.items())[1:]:
-            jobs.append((f"pr_{label}", "pr", p, seed))
-    for name, what, prior, seed in jobs:
-        run_dir = out / "runs" / f"{name}_s{seed}"
-        over = {
-            "data": data,
-            "out": run_dir,
-            "prior": prior,
-            "seed": seed,
-            "trainer": cfg.trainer,
-            "device": cfg.device,
-            "progress": cfg.progress,
-            "quiet": cfg.quiet,
-            "tags": {"pipeline": cfg.preset},
-        }
-        if cfg.total_frames:
-            over["total_frames"] = cfg.total_frames
-        if cfg.imitation_frames == 0:
-            over["imitation_coef"] = 0.0
-        elif cfg.imitation_frames is not None:
-            over["imitation_frames"] = cfg.imitation_frames
-        if cfg.eval_episodes is not None:
-            over["eval_episodes"] = cfg.eval_episodes or None
-        if cfg.checkpoint_every is not None:
-            over["checkpoint_every"] = cfg.checkpoint_every
-        over["eval_decode"] = cfg.eval_decode
-        over["eval_also_decode"] = cfg.eval_also_decode
-        tcfg = train_preset(cfg.preset, **over)
-        if cfg.glove_file is not None:
-            tcfg = dataclasses.replace(
-                tcfg, model=dataclasses.replace(tcfg.model, glove_file=str(cfg.glove_file))
-            )
-        if what == "pr":
-            from cogrnav.train.launch import pr_stage_configs
-
-            s1, s2 = pr_stage_configs(dataclasses.replace(tcfg, out=run_dir))
-            check_reusable(run_dir / "stage2", s2)
-            if read_run_info(run_dir / "stage2").get("status") == "done":
-                continue
-            teacher = shared_teacher(out / "runs" / f"pr_s{seed}", s1) if name != "pr" else None
-            if teacher is not None:
-                # The prior ablation's rows share the main PR row's teacher (the same
-                # commonsense-free stage 1 of this seed): only the prior differs between them.
-                train_student(run_dir, s2, teacher, out / "runs" / f"pr_s{seed}")
-                score(run_dir / "stage2")
-                continue
-            check_reusable(run_dir / "stage1", s1)
-            train_pr(
-                dataclasses.replace(tcfg, resume=(run_dir / "stage1" / "config.json").exists())
-            )
-            score(run_dir / "stage1", run_dir / "stage2")
-        else:
-            check_reusable(run_dir, dataclasses.replace(tcfg, variant=what))
-            if read_run_info(run_dir).get("status") == "done":
-                continue
-            tcfg = dataclasses.replace(
-                tcfg, variant=what, resume=(run_dir / "config.json").exists()
-            )
-            train(tcfg)
-            score(run_dir)
+        specs = [(v, v, main_prior) for v in cfg.variants]
+        specs += [(f"pr_{label}", "pr", p) for label, p in list(priors.items())[1:]]
+        for name, what, prior in specs:
+            job = _train_job(cfg, data, out, name, what, prior, seed)
+            if job is not None:
+                jobs.append(job)
+    if cfg.jobs > 1 and len(jobs) > 1:
+        run_parallel(jobs, cfg.jobs, cfg.quiet)
+    else:
+        for job in jobs:
+            run_job(job)
 
     _say("4/4 evaluate (val selection, then test) and report")
     rep = out / "report"

@@ -79,6 +79,10 @@ class StudyConfig:
     checkpoints under the other decoding"; never used to choose)."""
     device: str = "auto"
     """Torch device for training and evaluation."""
+    jobs: int = 1
+    """Runs trained at once, each in its own process at 1 torch thread (``cogrnav run
+    --jobs``); 2 on a 2-core machine. The runs are the same as with 1; only the wall time
+    changes. Progress bars are off then."""
     progress: bool = True
     """Progress bars (stderr)."""
     quiet: bool = False
@@ -113,6 +117,7 @@ def run_config(cfg: StudyConfig, part: str) -> RunConfig:
         eval_decode=cfg.decode,
         eval_also_decode=cfg.also_decode,
         device=cfg.device,
+        jobs=cfg.jobs,
         progress=cfg.progress,
         quiet=cfg.quiet,
     )

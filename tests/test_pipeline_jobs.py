@@ -50,7 +50,9 @@ def test_jobs_two_trains_the_same_runs_as_one(
         assert a.keys() == b.keys(), name
         for k in a:
             assert torch.equal(a[k], b[k]), (name, k)
-        sa, sb = (json.loads((r / "eval" / "summary.json").read_text()) for r in (one[name], two[name]))
+        sa, sb = (
+            json.loads((r / "eval" / "summary.json").read_text()) for r in (one[name], two[name])
+        )
         assert sa["best_checkpoint"] == sb["best_checkpoint"] and sa["test"] == sb["test"], name
     teacher = json.loads((tmp_path / "two/runs/pr_uniform_s0/pr.json").read_text())["teacher"]
     assert teacher == json.loads((tmp_path / "two/runs/pr_s0/pr.json").read_text())["teacher"]

@@ -334,3 +334,24 @@ def test_pair_cache_is_cleared_by_a_prior_swap_and_skipped_in_train_mode(root: P
     pol.agent.train()
     evaluate(ds, "test", pol, episodes=eps, num_envs=3, progress=False)
     assert pol._pairs is None  # dropout on: a pair's features are not a function of the pair
+
+
+def test_shared_cpu_stores_are_memory_mapped_and_equal(
+    root: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """share_cpu_stores (the `--jobs` workers): the default store becomes a memory-mapped pack,
+    gathering the same values as the RAM store; an explicit ``resident`` still wins."""
+    import cogrnav.envs.features as features
+
+    _, idx = _pair(root, 2)
+    ram = FeatureStore.for_env(idx, mmap_dir=tmp_path)
+    assert ram.tensors and not ram.memmaps  # auto: a tiny store fits in RAM
+    monkeypatch.setattr(features, "_SHARED_CPU_STORES", False)
+    features.share_cpu_stores()
+    shared = FeatureStore.for_env(idx, mmap_dir=tmp_path)
+    assert shared.memmaps and shared.pack_dir is not None and shared.pack_dir.parent == tmp_path
+    views = torch.arange(ram.num_views)
+    a, b = ram.gather(views), shared.gather(views)
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+    assert FeatureStore.for_env(idx, resident="ram", mmap_dir=tmp_path).tensors

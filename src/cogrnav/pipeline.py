@@ -420,9 +420,11 @@ def _job_process(job: TrainJob, conn: Connection, quiet: bool) -> None:
     import torch
 
     from cogrnav.cli import setup_logging
+    from cogrnav.envs.features import share_cpu_stores
 
     setup_logging(quiet)
     torch.set_num_threads(1)  # the scoring too; training sets its config's threads
+    share_cpu_stores()  # one page-cached copy of the features for all the jobs
     try:
         run_job(job)
         conn.send(None)
@@ -437,7 +439,8 @@ def _job_process(job: TrainJob, conn: Connection, quiet: bool) -> None:
 
 def run_parallel(jobs: list[TrainJob], n: int, quiet: bool = False) -> None:
     """Run ``jobs`` in order, ``n`` at a time, each in its own (spawned) process at 1 torch
-    thread, without progress bars (their lines would interleave). A job starts only after the
+    thread, without progress bars (their lines would interleave), with the features
+    memory-mapped so that the processes share one copy (:func:`~cogrnav.envs.features.share_cpu_stores`). A job starts only after the
     job it waits for (:attr:`TrainJob.after`) finished. When one fails, the others still running
     are stopped (a stopped training resumes from its last checkpoint when the command is run
     again) and its error is raised here."""

@@ -56,6 +56,20 @@ def view_bytes(num_categories: int, dtype: StoreDtype = "float16") -> int:
     return (512 * 49 + num_categories * FEATURE_DIM) * item + num_categories * (4 + 1 + 1) * 4
 
 
+_SHARED_CPU_STORES = False
+
+
+def share_cpu_stores(on: bool = True) -> None:
+    """Make this process's CPU stores memory-mapped packs (``resident="mmap"``) unless a caller
+    asks otherwise. For processes that train side by side on one dataset (``cogrnav run
+    --jobs``): they then share one copy of the features in the OS page cache, where the
+    ``auto`` rule would give each its own RAM copy (every process sees the memory free before
+    the others have filled theirs; two copies of the 120 rooms' training split took 21 of
+    23 GB)."""
+    global _SHARED_CPU_STORES
+    _SHARED_CPU_STORES = on
+
+
 def available_memory() -> int:
     """Bytes of RAM the OS reports available (Linux ``MemAvailable``; total RAM elsewhere)."""
     try:
@@ -109,7 +123,7 @@ class FeatureStore:
         env: Any,
         dtype: StoreDtype = "float16",
         device: str | torch.device = "cpu",
-        resident: Literal["auto", "ram", "mmap"] = "auto",
+        resident: Literal["auto", "ram", "mmap"] | None = None,
         mmap_dir: Path | None = None,
         progress: bool = False,
         pack: bool | None = None,
@@ -118,7 +132,8 @@ class FeatureStore:
 
         ``resident="auto"`` keeps the store in RAM when it takes at most half the available
         memory and memory-maps packed files otherwise (in ``mmap_dir``, default
-        ``DATASET/.resident/``).
+        ``DATASET/.resident/``). ``None`` (the default) = ``auto``, or ``mmap`` for a CPU store
+        after :func:`share_cpu_stores`.
 
         ``pack`` (RAM stores): fill the RAM copy from the packed files, building them first if
         needed, instead of from the scenes' HDF5 files. Reading HDF5 view by view runs at about
@@ -130,12 +145,12 @@ class FeatureStore:
         arrays = env.arrays
         c = len(env.family.categories)
         need = sum(len(a.keys) for a in arrays) * view_bytes(c, dtype)
-        mode = resident
+        on_cuda = torch.device(device).type == "cuda"
+        mode = resident or ("mmap" if _SHARED_CPU_STORES and not on_cuda else "auto")
         if mode == "auto":
-            on_cuda = torch.device(device).type == "cuda"
             mode = "ram" if on_cuda or need <= available_memory() // 2 else "mmap"
         if mode == "mmap":
-            if torch.device(device).type == "cuda":
+            if on_cuda:
                 raise ValueError(
                     "FeatureStore: resident='mmap' is a CPU layout; on CUDA the store must fit "
                     "the GPU (restrict the split's scenes or use a smaller dtype)"

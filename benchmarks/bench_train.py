@@ -10,6 +10,10 @@ Rows, all in this one process run on the same cores (so their ratios are meaning
 * ``quick, 2 threads``: the same with 2 torch threads instead of the preset's 1;
 * ``quick, PR stage 2``: the same with a frozen GAL+TVD teacher (its forward counts);
 * ``paper size``: the same trainer with the paper's LSTM / state width 512;
+* ``quick, 2 runs at once``: two ``quick`` trainings (seeds 0 and 1) side by side, each in its
+  own spawned process at 1 thread with the features shared (what ``cogrnav run --jobs 2``
+  does); frames/s is the *sum* of the two runs' counts: the machine's throughput, not one
+  run's speed;
 * ``a3c`` rows: the lineage's Hogwild A3C (``--workers`` processes x 1 thread), at the quick
   and at the paper model size; the ``x A3C`` column divides by the A3C row of the same size.
 
@@ -70,6 +74,21 @@ def _uniform_prior(data: Path, out: Path) -> Path:
     return out
 
 
+def _job_init() -> None:
+    import torch
+
+    from cogrnav.envs.features import share_cpu_stores
+
+    torch.set_num_threads(1)
+    share_cpu_stores()
+
+
+def _train_quiet(c: Any) -> dict[str, Any]:
+    from cogrnav.train.launch import train
+
+    return train(c, echo=False)
+
+
 def run(cfg: BenchConfig) -> list[dict[str, Any]]:
     from cogrnav.train.config import preset
     from cogrnav.train.launch import train
@@ -88,6 +107,23 @@ def run(cfg: BenchConfig) -> list[dict[str, Any]]:
         return {"row": name, "trainer": "batched", "fps": r["fps"], "frames": r["frames"],
                 "wall_s": time.perf_counter() - t, "num_envs": c.num_envs,
                 "threads": c.threads, "amp": c.amp, "hidden": kw.get("hidden_dim", 128)}  # fmt: skip
+
+    def side_by_side(name: str, frames: int) -> dict[str, Any]:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        cs = [preset("quick", data=data, prior=prior, variant="cogr_tvd", out=tmp / f"{name}_{i}",
+                     seed=i, total_frames=frames, log_every=max(frames // 3, 1),
+                     device=cfg.device, **quiet)
+              for i in range(2)]  # fmt: skip
+        t = time.perf_counter()
+        ctx = mp.get_context("spawn")
+        with ProcessPoolExecutor(2, mp_context=ctx, initializer=_job_init) as ex:
+            res = list(ex.map(_train_quiet, cs))
+        return {"row": name, "trainer": "batched x2", "fps": sum(r["fps"] for r in res),
+                "per_run_fps": [r["fps"] for r in res], "frames": sum(r["frames"] for r in res),
+                "wall_s": time.perf_counter() - t, "num_envs": cs[0].num_envs,
+                "threads": cs[0].threads, "amp": cs[0].amp, "hidden": 128}  # fmt: skip
 
     def a3c(name: str, **kw: Any) -> dict[str, Any]:
         c = preset("quick", data=data, prior=prior, variant="cogr_tvd", out=tmp / name,
@@ -112,12 +148,13 @@ def run(cfg: BenchConfig) -> list[dict[str, Any]]:
     rows.append(batched("quick, PR stage 2", cfg.frames, teacher=teacher))
     paper = dict(hidden_dim=512, state_dim=512)
     rows.append(batched("paper size (512)", cfg.frames, **paper))
+    rows.append(side_by_side("quick, 2 runs at once (sum)", cfg.frames))
     if not cfg.skip_a3c:
         rows.append(a3c("a3c, quick size"))
         rows.append(a3c("a3c, paper size (512)", **paper))
     ref = {r["hidden"]: r["fps"] for r in rows if r["trainer"] == "a3c"}
     for r in rows:
-        if r["trainer"] == "batched" and r["hidden"] in ref:
+        if r["trainer"].startswith("batched") and r["hidden"] in ref:
             r["x_a3c"] = r["fps"] / ref[r["hidden"]]
     return rows
 
@@ -138,10 +175,13 @@ def main(argv: list[str] | None = None) -> int:
     for c in ("row", "setting", "frames/s", "x A3C (same size)", "wall (s)"):
         t.add_column(c)
     for r in rows:
-        if r["trainer"] == "batched":
+        if r["trainer"].startswith("batched"):
             setting = (
                 f"{r['num_envs']} envs, {r['threads']} thread(s), amp {r['amp']}, H {r['hidden']}"
             )
+            if r["trainer"] == "batched x2":
+                per = " + ".join(f"{f:,.0f}" for f in r["per_run_fps"])
+                setting = f"2 processes: {setting} each ({per})"
         else:
             setting = f"{r['workers']} workers x 1 thread, H {r['hidden']}"
         x = f"{r['x_a3c']:.1f}" if "x_a3c" in r else "-"

@@ -8,7 +8,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
-PLACEHOLDER = re.compile(r"\bSEE_[A-Z_]+\b|\bTODO\b|\bTBD\b|\bFIXME\b|\?\?\?")
+PLACEHOLDER = re.compile(r"\bSEE_[A-Z_]+\b|\bTODO\b|\bTBD\b|\bFIXME\b|\bPENDING\b|\?\?\?")
 LINK = re.compile(r"\]\(([^)#\s]+)(?:#[^)]*)?\)")
 
 

@@ -64,7 +64,7 @@ def test_a_failing_job_stops_the_others_and_raises_its_error(tmp_path: Path) -> 
 
     missing = tmp_path / "no_such_dataset"
     jobs = [
-        TrainJob(name=f"baseline_s{s}", what="baseline", out=tmp_path, device="cpu",
+        TrainJob(name=f"baseline_s{s}", what="baseline", out=tmp_path,
                  tcfg=train_config.preset("smoke", data=missing, out=tmp_path / f"r{s}",
                                           variant="baseline", seed=s, device="cpu"))
         for s in (0, 1, 2)

@@ -311,11 +311,8 @@ class TrainJob:
     out: Path
     """The pipeline's output folder (OUT)."""
     main_pr: Path | None = None
-    """For a prior-ablation PR row: the main PR row of its seed, whose stage 1 it shares."""
-    device: str = "auto"
-    """Torch device of the scoring after training."""
-    progress: bool = True
-    """Progress bars of the training and the scoring."""
+    """For a prior-ablation PR row: the main PR row of its seed, whose stage 1 it shares.
+    The scoring after training uses ``tcfg``'s device and progress setting."""
 
     @property
     def after(self) -> str | None:
@@ -362,8 +359,7 @@ def _train_job(
         tcfg = dataclasses.replace(
             tcfg, model=dataclasses.replace(tcfg.model, glove_file=str(cfg.glove_file))
         )
-    job = TrainJob(name=run_dir.name, what=what, tcfg=tcfg, out=out, device=cfg.device,
-                   progress=cfg.progress)  # fmt: skip
+    job = TrainJob(name=run_dir.name, what=what, tcfg=tcfg, out=out)
     if what == "pr":
         s1, s2 = pr_stage_configs(dataclasses.replace(tcfg, out=run_dir))
         check_reusable(run_dir / "stage2", s2)
@@ -386,7 +382,9 @@ def _score_runs(job: TrainJob, *runs: Path) -> None:
     # these summaries (load_run re-selects only a missing or stale one).
     from cogrnav.evaluate.report import ReportConfig, load_run
 
-    rcfg = ReportConfig(runs=[], out=job.out / "report", device=job.device, progress=job.progress)
+    rcfg = ReportConfig(
+        runs=[], out=job.out / "report", device=job.tcfg.device, progress=job.tcfg.progress
+    )
     for r in runs:
         if (r / "checkpoints").is_dir():
             load_run(r, rcfg)
@@ -448,9 +446,9 @@ def run_parallel(jobs: list[TrainJob], n: int, quiet: bool = False) -> None:
     from multiprocessing.connection import wait
 
     ctx = mp.get_context("spawn")  # never fork a process that holds torch's thread pools
-    pending = [dataclasses.replace(j, progress=False,
-                                   tcfg=dataclasses.replace(j.tcfg, progress=False))
-               for j in jobs]  # fmt: skip
+    pending = [
+        dataclasses.replace(j, tcfg=dataclasses.replace(j.tcfg, progress=False)) for j in jobs
+    ]
     names = {j.name for j in jobs}
     running: dict[int, tuple[Any, Connection, TrainJob, float]] = {}
     finished: set[str] = set()

@@ -1,6 +1,10 @@
 """RT-DETR training step with the whole backbone trained vs a frozen, cached trunk, side by side.
 
     python benchmarks/bench_detector_trunk.py --threads 2
+    python benchmarks/bench_detector_trunk.py --threads 2 --frozen 0 --levels 234 1234
+
+``--levels`` adds, for the whole-backbone setting, one row per set of ResNet-18 stages fed to
+the encoder (``DetrTrainConfig.levels``; ``1234`` adds the stride-4 map).
 
 Times one training step of the quick preset's RT-DETR (batch 16 at 224 px, bf16 autocast where
 the CPU has it, synthetic labels; forward with loss, backward, AdamW) for each
@@ -26,6 +30,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=6, help="timed steps per setting (1 warm-up)")
     ap.add_argument("--rounds", type=int, default=2, help="interleaved rounds over the settings")
     ap.add_argument("--frozen", type=int, nargs="+", default=[0, 2, 3, 4])
+    ap.add_argument("--levels", nargs="+", default=["234"], help="stage sets, e.g. 234 1234")
     ap.add_argument("--no-bf16", action="store_true", help="float32 instead of bf16 autocast")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
@@ -47,9 +52,13 @@ def main() -> None:
          "boxes": torch.rand(3, 4, generator=g) * 0.3 + 0.2}
         for _ in range(16)
     ]  # fmt: skip
-    setups = {}
-    for k in args.frozen:
-        cfg = dataclasses.replace(base, frozen_stages=k)
+    setups: dict[str, tuple] = {}
+    runs = [(k, "234") for k in args.frozen if k] + [
+        (0, lv) for lv in args.levels if 0 in args.frozen
+    ]
+    runs.sort(key=lambda r: (r[0] != 0, r[1] != "234"))
+    for k, lv in runs:
+        cfg = dataclasses.replace(base, frozen_stages=k, levels=tuple(int(c) for c in lv))
         torch.manual_seed(0)
         m = fast_layout(build_detr(cfg, cats).train())
         if k:
@@ -62,10 +71,10 @@ def main() -> None:
         else:
             levels = []
         opt = torch.optim.AdamW([p for p in m.parameters() if p.requires_grad], foreach=True)
-        setups[k] = (m, opt, levels)
-    times: dict[int, list[float]] = {k: [] for k in args.frozen}
+        setups[f"{k} / {lv}"] = (m, opt, levels, k)
+    times: dict[str, list[float]] = {name: [] for name in setups}
     for _ in range(args.rounds):
-        for k, (m, opt, levels) in setups.items():
+        for name, (m, opt, levels, k) in setups.items():
             for r in range(args.repeats + 1):
                 t0 = time.perf_counter()
                 with torch.autocast("cpu", dtype=torch.bfloat16, enabled=amp):
@@ -78,13 +87,13 @@ def main() -> None:
                 out.loss.backward()
                 opt.step()
                 if r:  # the first step of each round warms the caches up
-                    times[k].append(time.perf_counter() - t0)
-    ref = float(np.median(times[args.frozen[0]]))
+                    times[name].append(time.perf_counter() - t0)
+    ref = float(np.median(next(iter(times.values()))))
     print(f"torch threads {args.threads}, bf16 {amp}, batch 16 at 224 px")
-    print(f"{'frozen_stages':>14} {'ms/step':>9} {'images/s':>9} {'speed-up':>9}")
-    for k, t in times.items():
+    print(f"{'frozen / levels':>16} {'ms/step':>9} {'images/s':>9} {'speed-up':>9}")
+    for name, t in times.items():
         med = float(np.median(t))
-        print(f"{k:>14} {1e3 * med:9.0f} {16 / med:9.1f} {ref / med:8.2f}x")
+        print(f"{name:>16} {1e3 * med:9.0f} {16 / med:9.1f} {ref / med:8.2f}x")
 
 
 if __name__ == "__main__":

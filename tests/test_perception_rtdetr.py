@@ -290,3 +290,37 @@ def test_frozen_stages_refuse_detr() -> None:
     d = dataclasses.replace(rt_cfg().detr, arch="detr", frozen_stages=2)
     with pytest.raises(ValueError, match="frozen_stages=2 caches RT-DETR"):
         train_detr([Path("nowhere")], ["a"], 1, d, torch.device("cpu"), 0, None)
+
+
+def test_levels_add_the_stride_4_map_and_keep_the_default_fingerprint(baked) -> None:
+    from cogrnav.perception.cli import Train, _config
+    from cogrnav.perception.detr import _request
+
+    cats = [f"c{i}" for i in range(5)]
+    d = dataclasses.replace(rt_cfg().detr, levels=(1, 2, 3, 4), freeze_backbone_bn=False)
+    model = build_detr(d, cats).train()
+    assert model.config.feat_strides == [4, 8, 16, 32]
+    assert model.config.encoder_in_channels == [64, 128, 256, 512]
+    x = torch.randn(2, 3, 64, 64, generator=torch.Generator().manual_seed(0))
+    labels = [
+        {"class_labels": torch.tensor([1]), "boxes": torch.tensor([[0.5, 0.5, 0.1, 0.1]])}
+    ] * 2
+    out = model(pixel_values=x, labels=labels)
+    out.loss.backward()
+    # The stride-4 map is really read: stage 1's weights get gradient from the encoder's input
+    # projection of level 0, not only through the deeper stages.
+    proj = model.model.encoder_input_proj[0][0].weight
+    assert proj.shape[1] == 64 and proj.grad is not None and proj.grad.abs().sum() > 0
+    with pytest.raises(ValueError, match="levels=\\(2, 3\\)"):
+        build_detr(dataclasses.replace(d, levels=(2, 3)), cats)
+    root, _, _ = baked
+    with pytest.raises(UsageError, match="--levels"):
+        _config(Train(data=root, preset="quick", levels=(3, 2, 4)))
+    four = _config(Train(data=root, preset="quick", levels=(1, 2, 3, 4)))
+    assert four.detr.levels == (1, 2, 3, 4)
+    # The default stays out of the reuse fingerprint: detectors saved before the field still match.
+    cfg = rt_cfg()
+    meta = {"categories": cats}
+    assert "levels" not in _request(cfg, ["a"], meta)["config"]
+    cfg.detr = d
+    assert _request(cfg, ["a"], meta)["config"]["levels"] == [1, 2, 3, 4]

@@ -68,6 +68,9 @@ class Train:
     frozen_stages: int | None = None
     """RT-DETR: keep the stem and ResNet-18 stages 1..k frozen and compute them once per training
     view (0 = train the whole backbone; 2, 3 or 4; see ``DetrTrainConfig.frozen_stages``)."""
+    levels: tuple[int, ...] | None = None
+    """RT-DETR: override the ResNet-18 stages that feed the encoder (e.g. ``1 2 3 4`` adds the
+    stride-4 map; see ``DetrTrainConfig.levels``)."""
     lr: float | None = None
     """Override the transformer learning rate (the backbone's keeps the preset's ratio)."""
     device: Literal["auto", "cpu", "cuda"] | None = None
@@ -191,6 +194,13 @@ def _config(args: Train) -> PerceptionConfig:
         d.encoder_layers = d.decoder_layers = args.layers
     if args.frozen_stages is not None:
         d.frozen_stages = args.frozen_stages
+    if args.levels is not None:
+        from cogrnav.perception.detr import rt_detr_levels
+
+        try:
+            d.levels = tuple(rt_detr_levels(args.levels))
+        except ValueError as e:
+            raise UsageError(f"--levels: {e}") from e
     if args.lr is not None:
         d.lr_backbone = d.lr_backbone * args.lr / d.lr
         d.lr = args.lr

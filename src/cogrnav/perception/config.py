@@ -48,6 +48,11 @@ class DetrTrainConfig:
     """``rt_detr``: replace the backbone's batch norms by frozen ones (RT-DETR's default for an
     ImageNet backbone). False = train them, for a backbone that still has to learn.
     transformers' DETR always freezes them."""
+    levels: tuple[int, ...] = (2, 3, 4)
+    """``rt_detr``: the ResNet-18 stages whose outputs feed the hybrid encoder (stage ``s`` has
+    stride ``2 ** (s + 1)``: 1 = stride 4, 56 x 56 at 224 px; 4 = stride 32). RT-DETR uses
+    (2, 3, 4). Adding stage 1 gives the deformable decoder and the query selection a stride-4 map
+    for objects a few pixels wide; AIFI (the attention layer) always runs on the last level."""
     frozen_stages: int = 0
     """``rt_detr``: how many ResNet-18 stages (after the stem) stay frozen and are computed once
     per training view instead of every step. 0 = the whole backbone trains (RT-DETR as

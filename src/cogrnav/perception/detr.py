@@ -52,11 +52,28 @@ def _resnet18_config(out_features: list[str]) -> Any:
     return ResNetConfig(**kw)
 
 
+RESNET18_WIDTHS = (64, 128, 256, 512)
+"""Output channels of ResNet-18's stages 1-4."""
+
+
+def rt_detr_levels(levels: tuple[int, ...] | list[int]) -> list[int]:
+    """``DetrTrainConfig.levels`` checked: strictly increasing stages in 1..4, at least two, and
+    ending with stage 4 (AIFI's level)."""
+    out = [int(s) for s in levels]
+    if len(out) < 2 or out != sorted(set(out)) or out[0] < 1 or out[-1] != 4:
+        raise ValueError(
+            f"DetrTrainConfig.levels={tuple(levels)}: give two or more increasing ResNet-18 "
+            "stages from 1-4 that end with 4, e.g. (2, 3, 4) (RT-DETR) or (1, 2, 3, 4)"
+        )
+    return out
+
+
 def build_detr(cfg: DetrTrainConfig, categories: list[str]) -> Any:
     """A randomly initialised detector of ``cfg.arch`` with a ResNet-18 backbone.
 
     ``detr``: ``DetrForObjectDetection`` on stage4 (512 ch, stride 32). ``rt_detr``:
-    ``RTDetrForObjectDetection`` on stages 2-4 (128/256/512 ch, strides 8/16/32). Built from
+    ``RTDetrForObjectDetection`` on ``cfg.levels`` (default stages 2-4: 128/256/512 ch, strides
+    8/16/32). Built from
     configs only (``backbone_config`` = a local ResNetConfig); no hub access.
     """
     labels: dict[str, Any] = dict(
@@ -68,12 +85,16 @@ def build_detr(cfg: DetrTrainConfig, categories: list[str]) -> Any:
         from transformers import RTDetrConfig, RTDetrForObjectDetection
 
         e = cfg.encoder_hidden_dim
+        levels = rt_detr_levels(cfg.levels)
+        n = len(levels)
         rt_kw: dict[str, Any] = dict(
-            backbone_config=_resnet18_config(["stage2", "stage3", "stage4"]),
-            encoder_in_channels=[128, 256, 512],
-            feat_strides=[8, 16, 32],
+            backbone_config=_resnet18_config([f"stage{s}" for s in levels]),
+            encoder_in_channels=[RESNET18_WIDTHS[s - 1] for s in levels],
+            feat_strides=[2 ** (s + 1) for s in levels],
+            num_feature_levels=n,
+            encode_proj_layers=[n - 1],
             encoder_hidden_dim=e,
-            decoder_in_channels=[e, e, e],
+            decoder_in_channels=[e] * n,
             encoder_ffn_dim=4 * e,
             encoder_attention_heads=cfg.attention_heads,
             hidden_expansion=cfg.hidden_expansion,
@@ -658,6 +679,7 @@ def _cfg_dict(cfg: DetrTrainConfig) -> dict[str, Any]:
 
     d = dataclasses.asdict(cfg)
     d["eval_splits"] = list(cfg.eval_splits)
+    d["levels"] = list(cfg.levels)
     d["init_from"] = None if cfg.init_from is None else str(cfg.init_from)
     return d
 
@@ -862,6 +884,8 @@ def _request(cfg: PerceptionConfig, train: list[str], meta: dict[str, Any]) -> d
     # Export-, eval- and logging-only settings do not change the weights.
     for k in ("score_threshold", "eval_splits", "log_every", "curve_every", "curve_views"):
         d.pop(k)
+    if d["levels"] == [2, 3, 4]:
+        d.pop("levels")  # the default, so detectors saved before the field existed are reused
     return {"scenes": train, "categories": list(meta["categories"]), "config": d, "seed": cfg.seed}
 
 

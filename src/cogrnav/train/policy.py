@@ -313,6 +313,76 @@ class _PairCache:
         return self.buf.index_select(0, idx)
 
 
+class TeacherPairCache:
+    """A frozen agent's :meth:`Agent.view_target_features` for training: rows by (view, target),
+    filled one block at a time.
+
+    A block is ``block`` consecutive views of one scene (views are numbered position by position,
+    so a block is a few nearby positions in all their headings) with one target. A miss computes
+    the whole block in one batch. So each feature row always comes from the same batch, whatever
+    order the envs visit pairs in, and a resumed run (empty cache) computes bit-identical rows.
+
+    ``store`` is the trainer's :class:`~cogrnav.envs.features.FeatureStore` (global view =
+    scene offset + view in scene, scenes in ``store.sizes`` order); ``dtype`` the gather dtype;
+    ``amp`` the autocast dtype (None: float32).
+    """
+
+    def __init__(
+        self,
+        agent: Agent,
+        store: Any,
+        dtype: torch.dtype,
+        amp: torch.dtype | None,
+        block: int = 128,
+    ) -> None:
+        self.agent = agent
+        self.store = store
+        self.dtype = dtype
+        self.amp = amp
+        self.block = int(block)
+        self.starts = np.concatenate([[0], np.cumsum(store.sizes, dtype=np.int64)])  # (S + 1,)
+        self.pairs = _PairCache(store.num_views, agent.num_targets)
+        self.blocks = 0
+        self._categories = agent.target_to_category.cpu().numpy()
+
+    @torch.no_grad()
+    def features(self, view: Any, target: Any) -> Tensor:
+        """``view (B,)``, ``target (B,)`` (numpy or tensors) -> ``(B, F)`` float32 rows."""
+        view, target = _np64(view), _np64(target)
+        pairs = self.pairs
+        keys = view * pairs.num_targets + target
+        rows = pairs.table[keys]
+        miss = np.flatnonzero(rows < 0)
+        if len(miss):
+            scene = np.searchsorted(self.starts, view[miss], side="right") - 1
+            first = (
+                self.starts[scene] + (view[miss] - self.starts[scene]) // self.block * self.block
+            )
+            for v0, s, t in sorted(
+                set(zip(first.tolist(), scene.tolist(), target[miss].tolist(), strict=True))
+            ):
+                self._fill(int(v0), int(min(v0 + self.block, self.starts[s + 1])), int(t))
+            rows = pairs.table[keys]
+        return pairs.rows(torch.as_tensor(rows, device=self.store.device))
+
+    def _fill(self, v0: int, v1: int, target: int) -> None:
+        from cogrnav.precision import autocast
+
+        dev = self.store.device
+        v = np.arange(v0, v1, dtype=np.int64)
+        obs = self.store.gather(torch.as_tensor(v, device=dev), self.dtype)
+        n = len(v)
+        obs["target"] = torch.full((n,), target, dtype=torch.long, device=dev)
+        obs["target_category"] = torch.full(
+            (n,), int(self._categories[target]), dtype=torch.long, device=dev
+        )
+        obs["prev_action"] = torch.full((n,), NO_ACTION, dtype=torch.long, device=dev)
+        with autocast(dev, self.amp):
+            feats = self.agent.view_target_features(obs)
+        self.pairs.add(v * self.pairs.num_targets + target, feats.float())
+        self.blocks += 1
+
+
 def load_policy(path: Path | str, device: str | torch.device = "cpu") -> Policy:
     """A greedy :class:`Policy` from a checkpoint file or a run folder (its selected checkpoint
     when ``eval/summary.json`` exists, else its latest)."""

@@ -132,3 +132,36 @@ def test_crash_inside_a_stage_leaves_no_done_marker(tmp_path: Path, monkeypatch:
     with pytest.raises(RuntimeError, match="killed"):
         bake(cfg)
     assert not (tmp_path / "d" / "FloorPlan401" / ".stages" / "world.done").exists()
+
+
+def test_parallel_perception_redoes_scenes_in_worker_processes(
+    smoke_root: Path, tmp_path: Path
+) -> None:
+    """``--parallel-perception``: the ResNet-18 / detection stages run scenes in a process pool
+    and write the same maps as the one-process bake (up to thread-count rounding)."""
+    import h5py
+
+    from cogrnav.sources.bake import BakeConfig, bake, make_stages
+    from cogrnav.sources.synthetic import WorldConfig
+
+    cfg = BakeConfig(out=tmp_path / "data", preset="smoke", progress=False, workers=2,
+                     episodes=False, parallel_perception=True)  # fmt: skip
+    stages = make_stages(cfg, 64, WorldConfig())
+    assert [getattr(s, "parallel", None) for s in stages[1:]] == [True, True]
+    root = tmp_path / "data"
+    shutil.copytree(smoke_root, root)
+    redo = ["FloorPlan1", "FloorPlan426"]
+    before = {}
+    for s in redo:
+        with h5py.File(root / s / "resnet18_featuremap.hdf5") as f:
+            before[s] = {k: f[k][()] for k in list(f)[:5]}
+        (root / s / ".stages" / "resnet18.done").unlink()
+        (root / s / "resnet18_featuremap.hdf5").unlink()
+    bake(cfg)
+    for s in redo:
+        assert (root / s / ".stages" / "resnet18.done").is_file()
+        with h5py.File(root / s / "resnet18_featuremap.hdf5") as f:
+            for k, v in before[s].items():
+                np.testing.assert_allclose(f[k][()].astype(np.float32), v.astype(np.float32),
+                                           rtol=0.05, atol=0.05)  # fmt: skip
+    validate(root, scenes=redo)

@@ -80,6 +80,11 @@ class BakeConfig:
     resnet_weights: Path | None = None
     """A torchvision ResNet-18 state dict (ImageNet); without it the backbone is pretrained on the
     baked training scenes."""
+    parallel_perception: bool = False
+    """Run the perception stages' scenes in ``--workers`` processes at one torch thread each
+    (CPU), like the world stage, instead of one process with torch's threads. Measured on the
+    2-core AMD VM of 2026-12-20 (the 120-room study bake's ResNet-18 stage): one process at two
+    threads 85-95 views/s, two processes at one thread about 128 in all (docs/benchmarks.md)."""
     perception_device: Literal["auto", "cpu", "cuda"] | None = None
     """Device of the perception stages; default: the preset's (cuda for `paper`)."""
     split_scheme: SplitScheme = DEFAULT_SPLIT_SCHEME
@@ -475,6 +480,7 @@ def make_stages(cfg: BakeConfig, size: int, world: WorldConfig) -> list[Stage]:
         pcfg.progress = pcfg.progress and cfg.progress
         if cfg.perception_device is not None:
             pcfg.device = cfg.perception_device
+        pcfg.parallel = cfg.parallel_perception
         stages += perception_stages(pcfg)
     return stages
 

@@ -48,29 +48,28 @@ def test_cached_teacher_step_equals_its_full_forward(setup, tmp_path: Path) -> N
             done = torch.as_tensor(np.logical_or(term, trunc)).float().unsqueeze(-1)
             h_full = (h_full[0] * (1 - done), h_full[1] * (1 - done))
             h_cached = (h_cached[0] * (1 - done), h_cached[1] * (1 - done))
-    # Whole blocks: rows are computed for more views than were visited.
-    assert tr.t_pairs.blocks >= 1 and tr.t_pairs.pairs.n > 12 * cfg.num_envs // 4
+    # Each pair once: fewer rows computed than teacher steps taken.
+    assert 0 < tr.t_pairs.pairs.n <= 12 * cfg.num_envs
     tr.close()
 
 
-def test_blocks_do_not_depend_on_the_visiting_order(setup, tmp_path: Path) -> None:
+def test_rows_do_not_depend_on_which_pairs_were_new_together(setup, tmp_path: Path) -> None:
     root, prior, teacher = setup
     cfg = _student(root, prior, teacher, tmp_path / "s")
     tr = BatchedTrainer(cfg, RunDir(cfg.out, echo=False))
     agent, _ = load_agent(teacher)
-    a = TeacherPairCache(agent, tr.store, torch.float32, None, block=3)
-    b = TeacherPairCache(agent, tr.store, torch.float32, None, block=3)
     n = tr.store.num_views
     views = np.arange(n)
-    targets = np.zeros(n, dtype=np.int64)
-    fa = a.features(views, targets)  # all blocks in one call, scene order
-    last = views[-1:]
-    b.features(last, targets[-1:])  # the last scene's block first, from one view of it
+    targets = np.arange(n) % agent.num_targets
+    a = TeacherPairCache(agent, tr.store, torch.float32, None, chunk=4)
+    b = TeacherPairCache(agent, tr.store, torch.float32, None, chunk=4)
+    fa = a.features(views, targets)  # all pairs new at once, in chunks of 4
+    for i in range(n - 1, -1, -3):  # a few new pairs at a time, the last ones first
+        b.features(views[max(0, i - 2) : i + 1], targets[max(0, i - 2) : i + 1])
     fb = b.features(views, targets)
-    assert b.blocks == a.blocks == sum(-(-n // 3) for n in tr.store.sizes)
-    assert b.pairs.table[views[-1] * agent.num_targets] < b.pairs.table[0]  # really filled first
     assert torch.equal(fa, fb)
-    assert not torch.equal(fa[0], fa[-1])  # different views, different features
+    assert not torch.equal(fa[0], fa[1])  # different pairs, different features
+    assert a.computed == 4 * -(-n // 4) and b.computed >= a.computed  # padding counted
     tr.close()
 
 

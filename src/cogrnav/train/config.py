@@ -92,11 +92,11 @@ class TrainConfig:
 
     teacher_cache: bool = True
     """Batched trainer with a teacher: the frozen teacher's (view, target) part (graph, fusion;
-    :meth:`~cogrnav.models.Agent.view_target_features`) is computed once per pair, a block of
-    nearby views in one batch, and reused; each step then runs only its LSTM step. A block is
-    always the same batch, so the features, and the run, do not depend on which pairs the envs
-    visited first (a resumed run equals an uninterrupted one). False = the teacher's full
-    forward every step (the same student up to float rounding of the teacher's logits)."""
+    :meth:`~cogrnav.models.Agent.view_target_features`) is computed the first time an env meets
+    the pair, in fixed-size batches, and reused; each step then runs only its LSTM step. The
+    rows do not depend on which pairs were new together, so a resumed run equals an
+    uninterrupted one. False = the teacher's full forward every step (the same student up to
+    float rounding of the teacher's logits)."""
 
     teacher_variant: str = "gal_tvd"
     """``pr`` mode only: the stage-1 commonsense-free model (the paper's GAL + TVD)."""

@@ -315,16 +315,17 @@ class _PairCache:
 
 class TeacherPairCache:
     """A frozen agent's :meth:`Agent.view_target_features` for training: rows by (view, target),
-    filled one block at a time.
+    computed the first time an env meets the pair and reused after.
 
-    A block is ``block`` consecutive views of one scene (views are numbered position by position,
-    so a block is a few nearby positions in all their headings) with one target. A miss computes
-    the whole block in one batch. So each feature row always comes from the same batch, whatever
-    order the envs visit pairs in, and a resumed run (empty cache) computes bit-identical rows.
+    The pairs a step has not met before are computed in batches of exactly ``chunk`` rows (the
+    last one padded by repeating a row). Every row therefore comes out of a batch of the same
+    size, whose other rows do not enter its arithmetic (matmuls, norms and softmaxes work row
+    by row), so the cached features do not depend on which pairs happened to be new together:
+    a resumed run, whose cache starts empty, computes bit-identical rows and trains the same
+    weights (``tests/test_teacher_cache.py``).
 
-    ``store`` is the trainer's :class:`~cogrnav.envs.features.FeatureStore` (global view =
-    scene offset + view in scene, scenes in ``store.sizes`` order); ``dtype`` the gather dtype;
-    ``amp`` the autocast dtype (None: float32).
+    ``store`` is the trainer's :class:`~cogrnav.envs.features.FeatureStore`; ``dtype`` the
+    gather dtype; ``amp`` the autocast dtype (None: float32).
     """
 
     def __init__(
@@ -333,16 +334,16 @@ class TeacherPairCache:
         store: Any,
         dtype: torch.dtype,
         amp: torch.dtype | None,
-        block: int = 128,
+        chunk: int = 8,
     ) -> None:
         self.agent = agent
         self.store = store
         self.dtype = dtype
         self.amp = amp
-        self.block = int(block)
-        self.starts = np.concatenate([[0], np.cumsum(store.sizes, dtype=np.int64)])  # (S + 1,)
+        self.chunk = int(chunk)
         self.pairs = _PairCache(store.num_views, agent.num_targets)
-        self.blocks = 0
+        self.computed = 0
+        """Rows computed so far (padding included)."""
         self._categories = agent.target_to_category.cpu().numpy()
 
     @torch.no_grad()
@@ -354,33 +355,28 @@ class TeacherPairCache:
         rows = pairs.table[keys]
         miss = np.flatnonzero(rows < 0)
         if len(miss):
-            scene = np.searchsorted(self.starts, view[miss], side="right") - 1
-            first = (
-                self.starts[scene] + (view[miss] - self.starts[scene]) // self.block * self.block
-            )
-            for v0, s, t in sorted(
-                set(zip(first.tolist(), scene.tolist(), target[miss].tolist(), strict=True))
-            ):
-                self._fill(int(v0), int(min(v0 + self.block, self.starts[s + 1])), int(t))
+            new_keys = np.unique(keys[miss])  # sorted: the order does not depend on the envs
+            for i in range(0, len(new_keys), self.chunk):
+                self._compute(new_keys[i : i + self.chunk])
             rows = pairs.table[keys]
         return pairs.rows(torch.as_tensor(rows, device=self.store.device))
 
-    def _fill(self, v0: int, v1: int, target: int) -> None:
+    def _compute(self, keys: np.ndarray) -> None:
         from cogrnav.precision import autocast
 
+        n = len(keys)
+        padded = np.concatenate([keys, np.repeat(keys[-1:], self.chunk - n)])  # (chunk,)
+        t = self.pairs.num_targets
+        view, target = padded // t, padded % t
         dev = self.store.device
-        v = np.arange(v0, v1, dtype=np.int64)
-        obs = self.store.gather(torch.as_tensor(v, device=dev), self.dtype)
-        n = len(v)
-        obs["target"] = torch.full((n,), target, dtype=torch.long, device=dev)
-        obs["target_category"] = torch.full(
-            (n,), int(self._categories[target]), dtype=torch.long, device=dev
-        )
-        obs["prev_action"] = torch.full((n,), NO_ACTION, dtype=torch.long, device=dev)
+        obs = self.store.gather(torch.as_tensor(view, device=dev), self.dtype)
+        obs["target"] = torch.as_tensor(target, device=dev)
+        obs["target_category"] = torch.as_tensor(self._categories[target], device=dev)
+        obs["prev_action"] = torch.full((self.chunk,), NO_ACTION, dtype=torch.long, device=dev)
         with autocast(dev, self.amp):
-            feats = self.agent.view_target_features(obs)
-        self.pairs.add(v * self.pairs.num_targets + target, feats.float())
-        self.blocks += 1
+            feats = self.agent.view_target_features(obs)  # (chunk, F)
+        self.pairs.add(keys, feats[:n].float())
+        self.computed += self.chunk
 
 
 def load_policy(path: Path | str, device: str | torch.device = "cpu") -> Policy:

@@ -8,9 +8,7 @@ Rows, all in this one process run on the same cores (so their ratios are meaning
   model size, threads, and ``--amp auto``);
 * ``quick, amp off``: the same in float32 (what bf16 autocast buys);
 * ``quick, 2 threads``: the same with 2 torch threads instead of the preset's 1;
-* ``quick, PR stage 2``: the same with a frozen GAL+TVD teacher (its forward counts), whose
-  (view, target) features are cached (``TrainConfig.teacher_cache``); ``teacher cache off``:
-  the teacher's full forward every step;
+* ``quick, PR stage 2``: the same with a frozen GAL+TVD teacher (its forward counts);
 * ``paper size``: the same trainer with the paper's LSTM / state width 512;
 * ``quick, 2 runs at once``: two ``quick`` trainings (seeds 0 and 1) side by side, each in its
   own spawned process at 1 thread with the features shared (what ``cogrnav run --jobs 2``
@@ -148,10 +146,6 @@ def run(cfg: BenchConfig) -> list[dict[str, Any]]:
     train(preset("quick", data=data, variant="gal_tvd", out=teacher, total_frames=512,
                  device=cfg.device, **quiet), echo=False)  # fmt: skip
     rows.append(batched("quick, PR stage 2", cfg.frames, teacher=teacher))
-    rows.append(
-        batched("quick, PR stage 2, teacher cache off", cfg.frames, teacher=teacher,
-                teacher_cache=False)
-    )  # fmt: skip
     paper = dict(hidden_dim=512, state_dim=512)
     rows.append(batched("paper size (512)", cfg.frames, **paper))
     rows.append(side_by_side("quick, 2 runs at once (sum)", cfg.frames))

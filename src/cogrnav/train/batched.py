@@ -54,7 +54,7 @@ from cogrnav.train.checkpoint import (
 from cogrnav.train.common import EpisodeWindow, budget, check_finite, finished
 from cogrnav.train.config import TrainConfig
 from cogrnav.train.distributed import DistInfo, all_reduce_sum, barrier, rank_device
-from cogrnav.train.policy import TeacherPairCache, load_agent
+from cogrnav.train.policy import load_agent
 from cogrnav.train.run import Progress, RunDir
 
 
@@ -169,10 +169,6 @@ class BatchedTrainer:
             self.env, self.device, store_dtype(self.amp), progress=cfg.progress
         )
         self.obs_dtype = self.store.dtype if self.amp is not None else torch.float32
-        self.t_pairs: TeacherPairCache | None = None
-        if self.teacher is not None and cfg.teacher_cache:
-            # The teacher is frozen: its graph and fusion are a function of (view, target).
-            self.t_pairs = TeacherPairCache(self.teacher, self.store, self.obs_dtype, self.amp)
         self.timer = PhaseTimer()
         from cogrnav.evaluate.agents import OracleAgent
 
@@ -201,17 +197,7 @@ class BatchedTrainer:
             self._load(ckpt)
         else:
             raw, _ = self.env.reset(seed=cfg.seed + 7919 * self.info.rank)
-            self._observe(raw)
-
-    def _observe(self, raw: dict[str, Any]) -> None:
-        """The env's index batch -> ``self.obs`` (gathered tensors) and ``self.obs_index``
-        (``view``, ``target`` as numpy arrays, for the teacher's pair cache)."""
-        self.obs = self.store.observe(raw, self.obs_dtype)
-        # Copies: a zero-copy env may reuse its index buffers on the next step.
-        self.obs_index = tuple(
-            raw[k].clone() if isinstance(raw[k], Tensor) else np.array(raw[k], dtype=np.int64)
-            for k in ("view", "target")
-        )
+            self.obs = self.store.observe(raw, self.obs_dtype)
 
     # -- checkpoints ------------------------------------------------------------------------------
 
@@ -290,7 +276,7 @@ class BatchedTrainer:
                 f"{self.info.world_size}; resume with the same torchrun --nproc_per_node"
             )
         envs_mod.load_env_state(self.env, tr["env"])
-        self._observe(self.env.observe())
+        self.obs = self.store.observe(self.env.observe(), self.obs_dtype)
         self.hidden = (tr["hidden"][0].to(self.device), tr["hidden"][1].to(self.device))
         if self.t_hidden is not None and tr["t_hidden"]:
             self.t_hidden = (tr["t_hidden"][0].to(self.device), tr["t_hidden"][1].to(self.device))
@@ -352,20 +338,14 @@ class BatchedTrainer:
                 timer.lap("forward")
                 if self.teacher is not None and self.t_hidden is not None:
                     with torch.no_grad():
-                        if self.t_pairs is not None:
-                            feats = self.t_pairs.features(*self.obs_index)  # (B, F)
-                            t_logits, _, self.t_hidden = self.teacher.step_from_features(
-                                feats, self.obs, self.t_hidden
-                            )
-                        else:
-                            t_logits, _, self.t_hidden = self.teacher(self.obs, self.t_hidden)
+                        t_logits, _, self.t_hidden = self.teacher(self.obs, self.t_hidden)
                     teacher_t.append(t_logits.float())
                     timer.lap("teacher")
                 raw, reward, term, trunc, infos = self.env.step(action.cpu().numpy())
                 done = torch.from_numpy(np.logical_or(term, trunc)).to(self.device)
                 timer.lap("env")
                 # Same-step autoreset: ``raw`` already starts the next episode where done.
-                self._observe(raw)
+                self.obs = self.store.observe(raw, self.obs_dtype)
                 timer.lap("gather")
                 self.hidden = reset_hidden(self.hidden, done)
                 if self.t_hidden is not None:

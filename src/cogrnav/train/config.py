@@ -90,14 +90,6 @@ class TrainConfig:
     """PR teacher: a checkpoint file or a run folder (its selected / latest checkpoint). When set,
     Eq. (10)'s distillation term KL(P || Q) against this frozen policy is added."""
 
-    teacher_cache: bool = True
-    """Batched trainer with a teacher: the frozen teacher's (view, target) part (graph, fusion;
-    :meth:`~cogrnav.models.Agent.view_target_features`) is computed the first time an env meets
-    the pair, in fixed-size batches, and reused; each step then runs only its LSTM step. The
-    rows do not depend on which pairs were new together, so a resumed run equals an
-    uninterrupted one. False = the teacher's full forward every step (the same student up to
-    float rounding of the teacher's logits)."""
-
     teacher_variant: str = "gal_tvd"
     """``pr`` mode only: the stage-1 commonsense-free model (the paper's GAL + TVD)."""
 

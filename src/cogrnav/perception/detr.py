@@ -73,8 +73,8 @@ def build_detr(cfg: DetrTrainConfig, categories: list[str]) -> Any:
 
     ``detr``: ``DetrForObjectDetection`` on stage4 (512 ch, stride 32). ``rt_detr``:
     ``RTDetrForObjectDetection`` on ``cfg.levels`` (default stages 2-4: 128/256/512 ch, strides
-    8/16/32). Built from
-    configs only (``backbone_config`` = a local ResNetConfig); no hub access.
+    8/16/32). Built from configs only (``backbone_config`` = a local ResNetConfig); no hub
+    access.
     """
     labels: dict[str, Any] = dict(
         num_labels=len(categories),

@@ -82,10 +82,9 @@ class BakeConfig:
     baked training scenes."""
     parallel_perception: bool = False
     """Run the perception stages' scenes in ``--workers`` processes at one torch thread each
-    (CPU), like the world stage, instead of one process with torch's threads. Not measured side
-    by side: in the 120-room study bake of 2026-12-20 (2-core AMD VM) the ResNet-18 stage ran
-    at 85-95 views/s in one process and about 128 after a restart with this flag, but a quick
-    bake on the same machine later ran one process at about 150 (docs/benchmarks.md)."""
+    (CPU), like the world stage, instead of one process with torch's threads. On the 2-core AMD
+    VM of 2026-12-20 it gained nothing side by side (about 120 views/s either way,
+    docs/benchmarks.md); it may pay where torch's threads scale worse than processes."""
     perception_device: Literal["auto", "cpu", "cuda"] | None = None
     """Device of the perception stages; default: the preset's (cuda for `paper`)."""
     split_scheme: SplitScheme = DEFAULT_SPLIT_SCHEME

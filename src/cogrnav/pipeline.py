@@ -45,8 +45,9 @@ class RunConfig:
     """Output folder (data/, priors/, runs/, report/)."""
     preset: Literal["smoke", "quick", "paper"] = "quick"
     """smoke = seconds (tests), quick = a new user's first job on 2 CPU cores, paper = GPU budgets."""
-    family: Literal["ithor", "robothor"] = "ithor"
-    """Scene family to run on."""
+    family: Literal["ithor", "robothor"] | None = None
+    """Scene family to run on: the preset's (AI2-Thor-like) when baking; with --data, the
+    dataset's own (``dataset.json`` ``family``), and naming a different one is an error."""
     prior: Literal["embedding", "scenes", "uniform"] = "embedding"
     """Prior used by the COGR models: embedding = offline WEAK STAND-IN for the LLM (MiniLM),
     scenes = visual co-occurrence of the training scenes. For a real LLM build the prior with
@@ -488,6 +489,23 @@ def run_parallel(jobs: list[TrainJob], n: int, quiet: bool = False) -> None:
             p.join()
 
 
+def run_family(cfg: RunConfig, data: Path) -> str:
+    """The scene family the priors are built for: the dataset's, checked against ``--family``.
+
+    Without this a RoboThor-like ``--data`` got the 22-target AI2-Thor prior (the flag's old
+    default), so ``cogrnav study core --data <apartments>`` could not run."""
+    from cogrnav.errors import UsageError
+    from cogrnav.train.launch import dataset_family
+
+    fam = dataset_family(data)
+    if cfg.family is not None and cfg.family != fam:
+        raise UsageError(
+            f"--family {cfg.family}: {Path(data) / 'dataset.json'} says family {fam!r}; "
+            f"drop --family (the dataset's is used) or pass --family {fam}"
+        )
+    return fam
+
+
 def run(cfg: RunConfig) -> Path:
     """Run the pipeline; returns the report folder."""
     from cogrnav.evaluate.report import ReportConfig, write_report
@@ -512,17 +530,18 @@ def run(cfg: RunConfig) -> Path:
         )
     else:
         data = cfg.data
+    family = run_family(cfg, data)
     _say("2/4 commonsense prior")
     priors: dict[str, Path] = {}
     if cfg.prior_file is not None:
         priors[cfg.prior_file.stem] = cfg.prior_file
     else:
-        priors[cfg.prior] = build_prior(cfg.prior, cfg.family, out / "priors", data, cfg.quiet)
+        priors[cfg.prior] = build_prior(cfg.prior, family, out / "priors", data, cfg.quiet)
     main_prior = next(iter(priors.values()))
     for src in cfg.extra_priors:
         # shuffled: the main prior's rows permuted across targets (Table III-like ablation)
         base = main_prior if src == "shuffled" else None
-        priors[src] = build_prior(src, cfg.family, out / "priors", data, cfg.quiet, base=base)
+        priors[src] = build_prior(src, family, out / "priors", data, cfg.quiet, base=base)
 
     _say("3/4 train")
     jobs: list[TrainJob] = []

@@ -16,6 +16,7 @@ from cogrnav.evaluate.report import (
     claims_markdown,
     model_name,
     paired_difference,
+    seeds_to_resolve,
     shared_lineage,
     stratified_bootstrap,
     teacher_run,
@@ -252,6 +253,28 @@ def test_claims_from_runs(tmp_path: Path) -> None:
     assert f"[{c['lo']:+.2f}, {c['hi']:+.2f}]: **holds**" in line
     assert "paired over 120 episodes" in line
     assert len([ln for ln in md.splitlines() if ln.startswith("- ")]) == 6
+    # Decided claims carry no projection; the zero-difference one cannot be projected either.
+    assert all(c["seeds_to_resolve"] is None for c in claims)
+    assert "seeds per row would decide it" not in md
+
+
+def test_seeds_to_resolve_projects_a_not_significant_claim() -> None:
+    # The second machine's COGR > Baseline: +1.27 [-2.07, +4.33] with 3 seeds: the half width
+    # 3.20 must shrink 2.52x, i.e. 6.35x the seeds.
+    assert seeds_to_resolve(1.27, -2.07, 4.33, 3) == 20
+    assert seeds_to_resolve(-1.0, -2.1, 0.1, 3) == 4  # a near miss still needs one more seed
+    assert seeds_to_resolve(3.6, 1.9, 5.3, 3) is None  # holds
+    assert seeds_to_resolve(-5.6, -9.07, -2.07, 3) is None  # reversed
+    assert seeds_to_resolve(0.0, -1.0, 1.0, 3) is None
+    assert seeds_to_resolve(1.0, None, None, 3) is None
+    c = {
+        "claim": "COGR > Baseline (Table I row 2)", "family": "ithor", "difference": 1.27,
+        "lo": -2.07, "hi": 4.33, "verdict": "not significant", "paired": True, "episodes": 1000,
+        "seed_paired": False, "seeds_to_resolve": 20,
+        "a": {"model": "COGR", "prior": "gpt", "seeds": 3, "sr_all": 76.33},
+        "b": {"model": "Baseline", "prior": None, "seeds": 3, "sr_all": 75.07},
+    }  # fmt: skip
+    assert "about 20 seeds per row would decide it" in claims_markdown([c])
 
 
 def test_claims_pair_seeds_that_share_teachers(tmp_path: Path) -> None:

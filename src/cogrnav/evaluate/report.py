@@ -528,6 +528,25 @@ def verdict(diff_mean: float, lo: float | None, hi: float | None) -> Verdict:
     return "not significant"
 
 
+def seeds_to_resolve(
+    diff_mean: float, lo: float | None, hi: float | None, seeds: int
+) -> int | None:
+    """Seeds per row at which a not-significant claim's interval would just exclude 0, if the
+    observed difference were the true one and the interval narrowed as ``1/sqrt(seeds)``.
+
+    A projection for planning, not a test: the bootstrap interval narrows that way only while
+    the seeds' spread dominates it (the fixed episode list's share does not shrink with seeds),
+    and the difference itself moves as seeds are added. ``None`` for a decided claim, a zero
+    difference or a claim without an interval.
+    """
+    if lo is None or hi is None or diff_mean != diff_mean or seeds < 1:
+        return None
+    if lo > 0 or hi < 0 or diff_mean == 0:
+        return None
+    half = (hi - lo) / 2.0
+    return max(seeds + 1, math.ceil(seeds * (half / abs(diff_mean)) ** 2))
+
+
 _RECORDS: dict[Path, list[dict[str, Any]]] = {}
 
 
@@ -819,6 +838,7 @@ def _claim(
         "difference": d.mean, "lo": lo, "hi": hi, "paired": d.paired, "episodes": d.episodes,
         "seed_paired": d.seed_paired,
         "verdict": verdict(d.mean, lo, hi),
+        "seeds_to_resolve": seeds_to_resolve(d.mean, lo, hi, min(len(a), len(b))),
     }  # fmt: skip
 
 
@@ -930,9 +950,16 @@ def claims_markdown(claims: Sequence[dict[str, Any]]) -> str:
         how = f"paired over {c['episodes']} episodes" if c["paired"] else "not paired"
         if c.get("seed_paired"):
             how += " and over seeds (the rows share teachers)"
+        more = c.get("seeds_to_resolve")
+        proj = (
+            f"; at this difference and spread about {more} seeds per row would decide it "
+            "(a projection: the interval narrowing as 1/sqrt(seeds))"
+            if more
+            else ""
+        )
         lines.append(
             f"- {FAMILY_TITLES.get(c['family'], c['family'])}: {c['claim']}: "
-            f"{c['difference']:+.2f} points {iv}: **{c['verdict']}** ({rows}; {how})"
+            f"{c['difference']:+.2f} points {iv}: **{c['verdict']}** ({rows}; {how}{proj})"
         )
     return "\n".join(lines) + "\n"
 

@@ -60,6 +60,28 @@ def test_perception_range_and_pixels_only_remove_sightings(smoke_root: Path) -> 
         seen_table(sc, "detections", within=2.0)
 
 
+def test_target_range_applies_to_the_targets_only(smoke_root: Path) -> None:
+    import dataclasses
+
+    sc = OfflineDataset(smoke_root).scene("FloorPlan1")
+    full = seen_table(sc, "gt_boxes")
+    near = seen_table(sc, "gt_boxes", within=1.0)
+    # On AI2-Thor every category is a target: the target range is the range.
+    assert np.array_equal(seen_table(sc, "gt_boxes", target_within=1.0), near)
+    # With half the categories as targets (the RoboThor-like family's split into targets and
+    # landmarks), the other half keeps being seen from any distance.
+    cats = sc.family.categories
+    half = set(cats[: len(cats) // 2])
+    sc.family = dataclasses.replace(sc.family, targets=tuple(c for c in cats if c in half))
+    mixed = seen_table(sc, "gt_boxes", target_within=1.0)
+    is_target = np.array([c in half for c in cats])
+    assert np.array_equal(mixed[:, is_target], near[:, is_target])
+    assert np.array_equal(mixed[:, ~is_target], full[:, ~is_target])
+    assert (near[:, ~is_target] != full[:, ~is_target]).any()  # the test can tell them apart
+    with pytest.raises(ValueError, match="--target-seen-within"):
+        seen_table(sc, "detections", target_within=1.0)
+
+
 def test_nearest_matrix_is_minus_the_distance(smoke_root: Path) -> None:
     sc = OfflineDataset(smoke_root).scene("FloorPlan1")
     m = nearest_matrix(sc)

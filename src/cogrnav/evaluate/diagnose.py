@@ -103,6 +103,13 @@ class DiagnoseConfig:
     """With ``--seen gt_boxes``: pixels an object needs in view to count as seen (None: the
     dataset's visibility_min_pixels). A larger value models a real detector, which finds a
     large landmark from across the room but a small target only from close by."""
+    target_seen_within: float | None = None
+    """With ``--seen gt_boxes``: a perception range in metres for the family's target
+    categories only (the rest keep ``--seen-within``). Models targets that can be seen only from
+    next to them (inside or behind a receptacle) while landmarks are seen from afar: the
+    structural change that makes where-to-look matter. On the RoboThor-like family the 10
+    landmarks (CounterTop, Desk, Shelf, ...) keep their range; on AI2-Thor every category is a
+    target, so it acts like ``--seen-within``."""
     forward: float = 0.8
     """Exploration: chance of MoveAhead (when it would move) instead of a random turn."""
     num_envs: int = 64
@@ -115,18 +122,26 @@ class DiagnoseConfig:
 
 # -- per-scene tables ---------------------------------------------------------------------------
 def seen_table(
-    scene: OfflineScene, mode: str, within: float | None = None, min_pixels: int | None = None
+    scene: OfflineScene,
+    mode: str,
+    within: float | None = None,
+    min_pixels: int | None = None,
+    target_within: float | None = None,
 ) -> np.ndarray:
     """(V, C) bool: category ``c`` is seen in view ``v`` (at most ``within`` metres away; any
-    distance when None, which ``mode="detections"`` requires: detections carry no distance)."""
+    distance when None, which ``mode="detections"`` requires: detections carry no distance).
+
+    ``target_within`` gives the family's *target* categories a range of their own (the other
+    categories, e.g. the RoboThor-like landmarks, keep ``within``): targets seen only from next
+    to them, as if inside or behind their receptacle, while furniture is seen from afar."""
     C = len(scene.family.categories)
     if mode == "auto":
         mode = "detections" if scene.has_file(DETR) else "gt_boxes"
     if mode == "detections":
-        if within is not None or min_pixels is not None:
+        if within is not None or min_pixels is not None or target_within is not None:
             raise ValueError(
-                "--seen-within / --seen-min-pixels need --seen gt_boxes: the baked detections "
-                "carry no distance and no pixel count"
+                "--seen-within / --seen-min-pixels / --target-seen-within need --seen gt_boxes: "
+                "the baked detections carry no distance and no pixel count"
             )
         return scene.detections(EnvConfig().detection_min_score).mask.copy()
     boxes = scene.gt_boxes
@@ -137,15 +152,23 @@ def seen_table(
         )
     min_px = int(scene.meta.get("visibility_min_pixels", 1) if min_pixels is None else min_pixels)
     col = {c: j for j, c in enumerate(scene.family.categories)}
+    targets = set(scene.family.targets)
+    reach = {
+        c: (target_within if target_within is not None and c in targets else within) for c in col
+    }
     out = np.zeros((scene.num_views, C), bool)
     for key, rows in boxes.items():
         i = scene.index.get(key)
         if i is None:
             continue
         for r in rows:
-            j = col.get(object_type(str(r[0])))
-            far = within is not None and len(r) > 6 and float(r[6]) > within
-            if j is not None and float(r[5]) >= min_px and not far:
+            name = object_type(str(r[0]))
+            j = col.get(name)
+            if j is None:
+                continue
+            rng = reach[name]
+            far = rng is not None and len(r) > 6 and float(r[6]) > rng
+            if float(r[5]) >= min_px and not far:
                 out[i, j] = True
     return out
 
@@ -157,9 +180,10 @@ class Seen:
     mode: str = "auto"
     within: float | None = None
     min_pixels: int | None = None
+    target_within: float | None = None
 
     def table(self, scene: OfflineScene) -> np.ndarray:
-        return seen_table(scene, self.mode, self.within, self.min_pixels)
+        return seen_table(scene, self.mode, self.within, self.min_pixels, self.target_within)
 
 
 def category_distance(scene: OfflineScene) -> np.ndarray:
@@ -416,7 +440,7 @@ def verdict(lo: float, hi: float) -> str:
 
 # -- the command --------------------------------------------------------------------------------
 def _seen(cfg: DiagnoseConfig) -> Seen:
-    return Seen(cfg.seen, cfg.seen_within, cfg.seen_min_pixels)
+    return Seen(cfg.seen, cfg.seen_within, cfg.seen_min_pixels, cfg.target_seen_within)
 
 
 def _agents(cfg: DiagnoseConfig, ds: OfflineDataset) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -559,7 +583,12 @@ def diagnose(cfg: DiagnoseConfig) -> dict[str, Any]:
         "seen": cfg.seen,
         "detections": _detections_label(ds, cfg.seen)
         + (f", within {cfg.seen_within:g} m" if cfg.seen_within is not None else "")
-        + (f", >= {cfg.seen_min_pixels} px" if cfg.seen_min_pixels is not None else ""),
+        + (f", >= {cfg.seen_min_pixels} px" if cfg.seen_min_pixels is not None else "")
+        + (
+            f", targets within {cfg.target_seen_within:g} m"
+            if cfg.target_seen_within is not None
+            else ""
+        ),
         "priors": {
             k: {"label": p.label, "source": p.provenance.get("source")} for k, p in priors.items()
         },

@@ -45,6 +45,9 @@ def test_config_roundtrip_presets_and_validation(tmp_path: Path) -> None:
         preset("nope")
     with pytest.raises(ValueError, match="unknown field"):
         TrainConfig.from_dict({**cfg.to_dict(), "bogus": 1})
+    # A run stored by the commits that had PR's teacher cache stays readable (the field is gone).
+    old = {**cfg.to_dict(), "teacher_cache": True}
+    assert TrainConfig.from_dict(old) == TrainConfig.from_dict(cfg.to_dict())
 
 
 def test_resume_merge_keeps_stored_config() -> None:

@@ -48,6 +48,9 @@ _RANGES: tuple[tuple[str, float, bool], ...] = (
 # Training episode cap per scene family (``TrainConfig.max_episode_steps`` None). 30 is the iTHOR
 # lineage's (SAVN / ORG / VTNet / HOZ / DOA); RoboThor-like apartments need longer episodes:
 # measured with tools/measure_train_cap.py, see docs/paper-mapping.md item 24.
+REMOVED_FIELDS: frozenset[str] = frozenset({"teacher_cache"})
+"""TrainConfig fields of earlier versions that :meth:`TrainConfig.from_dict` drops."""
+
 TRAIN_MAX_STEPS: dict[str, int] = {"ithor": 30, "robothor": 100}
 
 
@@ -331,6 +334,10 @@ class TrainConfig:
     def from_dict(cls, d: dict[str, Any]) -> TrainConfig:
         """Inverse of :meth:`to_dict`; unknown keys (from a newer version) are an error."""
         known = {f.name: f for f in dataclasses.fields(cls)}
+        # Removed fields that never changed what a run learns: dropped on read, so the runs
+        # that stored them stay readable (teacher_cache: a speed option for PR's stage 2,
+        # commits f49191d-78a15b5, removed in b7ec224 because it was slower).
+        d = {k: v for k, v in d.items() if k not in REMOVED_FIELDS}
         unknown = sorted(set(d) - set(known))
         if unknown:
             raise ValueError(f"TrainConfig: unknown field(s) {unknown} in stored config")

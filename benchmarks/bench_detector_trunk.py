@@ -2,6 +2,10 @@
 
     python benchmarks/bench_detector_trunk.py --threads 2
     python benchmarks/bench_detector_trunk.py --threads 2 --frozen 0 --levels 234 1234
+    python benchmarks/bench_detector_trunk.py --threads 2 --frozen 0 --dense
+
+``--dense`` adds a row with the training-only one-to-many loss on the encoder tokens
+(``DetrTrainConfig.dense_aux``, ``cogrnav.perception.dense``) on top of the whole-backbone step.
 
 ``--levels`` adds, for the whole-backbone setting, one row per set of ResNet-18 stages fed to
 the encoder (``DetrTrainConfig.levels``; ``1234`` adds the stride-4 map).
@@ -31,10 +35,12 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=2, help="interleaved rounds over the settings")
     ap.add_argument("--frozen", type=int, nargs="+", default=[0, 2, 3, 4])
     ap.add_argument("--levels", nargs="+", default=["234"], help="stage sets, e.g. 234 1234")
+    ap.add_argument("--dense", action="store_true", help="add a row with the dense aux loss")
     ap.add_argument("--no-bf16", action="store_true", help="float32 instead of bf16 autocast")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     from cogrnav.perception.config import PerceptionConfig
+    from cogrnav.perception.dense import dense_loss
     from cogrnav.perception.detr import (
         build_detr,
         fast_layout,
@@ -57,7 +63,12 @@ def main() -> None:
         (0, lv) for lv in args.levels if 0 in args.frozen
     ]
     runs.sort(key=lambda r: (r[0] != 0, r[1] != "234"))
+    dense_of: dict[str, bool] = {}
+    if args.dense and 0 in args.frozen:
+        runs.append((0, "234+dense"))
     for k, lv in runs:
+        dense = lv.endswith("+dense")
+        lv = lv.removesuffix("+dense")
         cfg = dataclasses.replace(base, frozen_stages=k, levels=tuple(int(c) for c in lv))
         torch.manual_seed(0)
         m = fast_layout(build_detr(cfg, cats).train())
@@ -71,7 +82,9 @@ def main() -> None:
         else:
             levels = []
         opt = torch.optim.AdamW([p for p in m.parameters() if p.requires_grad], foreach=True)
-        setups[f"{k} / {lv}"] = (m, opt, levels, k)
+        name = f"{k} / {lv}" + (" + dense" if dense else "")
+        setups[name] = (m, opt, levels, k)
+        dense_of[name] = dense
     times: dict[str, list[float]] = {name: [] for name in setups}
     for _ in range(args.rounds):
         for name, (m, opt, levels, k) in setups.items():
@@ -83,17 +96,22 @@ def main() -> None:
                         if k
                         else m(pixel_values=x, labels=labels)
                     )
+                loss = out.loss
+                if dense_of[name]:
+                    shapes = [tuple(t.shape[-2:]) for t in out.encoder_last_hidden_state]
+                    loss = loss + dense_loss(out.enc_outputs_class, out.enc_outputs_coord_logits,
+                                             labels, shapes, 224)[0]  # fmt: skip
                 opt.zero_grad()
-                out.loss.backward()
+                loss.backward()
                 opt.step()
                 if r:  # the first step of each round warms the caches up
                     times[name].append(time.perf_counter() - t0)
     ref = float(np.median(next(iter(times.values()))))
     print(f"torch threads {args.threads}, bf16 {amp}, batch 16 at 224 px")
-    print(f"{'frozen / levels':>16} {'ms/step':>9} {'images/s':>9} {'speed-up':>9}")
+    print(f"{'frozen / levels':>22} {'ms/step':>9} {'images/s':>9} {'speed-up':>9}")
     for name, t in times.items():
         med = float(np.median(t))
-        print(f"{name:>16} {1e3 * med:9.0f} {16 / med:9.1f} {ref / med:8.2f}x")
+        print(f"{name:>22} {1e3 * med:9.0f} {16 / med:9.1f} {ref / med:8.2f}x")
 
 
 if __name__ == "__main__":

@@ -287,7 +287,7 @@ def test_cached_trunk_training_keeps_the_frozen_stages_and_trains_the_rest(tmp_p
 
 
 def test_frozen_stages_refuse_detr() -> None:
-    d = dataclasses.replace(rt_cfg().detr, arch="detr", frozen_stages=2)
+    d = dataclasses.replace(rt_cfg().detr, arch="detr", frozen_stages=2, dense_aux=0.0)
     with pytest.raises(ValueError, match="frozen_stages=2 caches RT-DETR"):
         train_detr([Path("nowhere")], ["a"], 1, d, torch.device("cpu"), 0, None)
 

@@ -71,6 +71,9 @@ class Train:
     levels: tuple[int, ...] | None = None
     """RT-DETR: override the ResNet-18 stages that feed the encoder (e.g. ``1 2 3 4`` adds the
     stride-4 map; see ``DetrTrainConfig.levels``)."""
+    dense_aux: float | None = None
+    """RT-DETR: weight of the training-only one-to-many loss on every encoder token (0 = off;
+    see ``DetrTrainConfig.dense_aux``)."""
     lr: float | None = None
     """Override the transformer learning rate (the backbone's keeps the preset's ratio)."""
     device: Literal["auto", "cpu", "cuda"] | None = None
@@ -103,6 +106,8 @@ class Train:
             raise UsageError(f"--lr must be > 0, got {self.lr!r}")
         check_range("--threads", self.threads, low=0)
         check_range("--curve-every", self.curve_every, low=0)
+        if self.dense_aux is not None and not self.dense_aux >= 0:
+            raise UsageError(f"--dense-aux must be >= 0, got {self.dense_aux!r}")
         if self.frozen_stages is not None and self.frozen_stages not in (0, 2, 3, 4):
             raise UsageError(f"--frozen-stages must be 0, 2, 3 or 4, got {self.frozen_stages!r}")
 
@@ -201,6 +206,8 @@ def _config(args: Train) -> PerceptionConfig:
             d.levels = tuple(rt_detr_levels(args.levels))
         except ValueError as e:
             raise UsageError(f"--levels: {e}") from e
+    if args.dense_aux is not None:
+        d.dense_aux = args.dense_aux
     if args.lr is not None:
         d.lr_backbone = d.lr_backbone * args.lr / d.lr
         d.lr = args.lr

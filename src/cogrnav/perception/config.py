@@ -62,6 +62,12 @@ class DetrTrainConfig:
     and mirrored), so a step runs only stages k+1..4, the encoder and the decoder. The saved
     model is a plain RT-DETR whose frozen stages hold the initial weights, so it detects on
     pixels exactly as it trained."""
+    dense_aux: float = 0.0
+    """``rt_detr``: weight of a training-only one-to-many loss on *every* encoder token's class
+    and box (``cogrnav.perception.dense``: FCOS-style assignment with centre sampling, RT-DETR's
+    varifocal + L1 + GIoU), added to RT-DETR's one-to-one loss -- the hybrid assignment of
+    H-DETR / Co-DETR, which speeds up DETR training. Inference and the saved model are plain
+    RT-DETR. 0 = off (RT-DETR as published)."""
     train_bf16: bool = False
     """bfloat16 autocast during training where the device supports it (see
     ``PerceptionConfig.bf16``; about 2x faster on AMX CPUs); weights stay float32."""
@@ -218,8 +224,9 @@ _CPU_DETR = DetrTrainConfig(
 
 # RT-DETR-R18-like, shrunk for 2 CPU cores: the DETR family's fast-converging member (dense
 # query initialisation from encoder tokens, denoising, varifocal loss) on the pixels at 224 px,
-# the backbone (the dataset's ResNet-18) trained with it in bf16. Its measured held-out mAP is
-# in docs/perception.md.
+# the backbone (the dataset's ResNet-18) trained with it in bf16, plus the dense one-to-many
+# loss on the encoder tokens (chosen on val mAP: 0.268 vs 0.199 without). Its measured held-out
+# mAP is in docs/perception.md.
 _CPU_RTDETR = DetrTrainConfig(
     arch="rt_detr",
     inputs="pixels",
@@ -240,6 +247,7 @@ _CPU_RTDETR = DetrTrainConfig(
     warmup_steps=100,
     flip=True,
     freeze_backbone_bn=False,
+    dense_aux=1.0,
     train_bf16=True,
     log_every=100,
 )

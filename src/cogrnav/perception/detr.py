@@ -34,6 +34,7 @@ from cogrnav.offline.reader import RESNET
 from cogrnav.perception.ap import ImageDetections, mean_average_precision
 from cogrnav.perception.config import DetrTrainConfig, PerceptionConfig
 from cogrnav.perception.data import GtBoxes, SceneImages, to_tensor
+from cogrnav.perception.dense import dense_loss
 
 PROVENANCE_FILE = "provenance.json"
 
@@ -488,6 +489,13 @@ def train_detr(
             )
         # Frozen: the stored maps are this backbone's output, so nothing would train it anyway.
         model.model.freeze_backbone()
+    if cfg.dense_aux and cfg.arch != "rt_detr":
+        raise ValueError(
+            f"DetrTrainConfig.dense_aux={cfg.dense_aux} supervises RT-DETR's encoder proposals: "
+            "it needs arch='rt_detr' (or dense_aux=0)"
+        )
+    if cfg.dense_aux < 0:
+        raise ValueError(f"DetrTrainConfig.dense_aux={cfg.dense_aux}: must be >= 0")
     frozen = cfg.frozen_stages
     if frozen:
         if cfg.arch != "rt_detr" or use_maps:
@@ -571,12 +579,23 @@ def train_detr(
                     x = to_tensor(imgs, cfg.image_size).to(device)
                 with torch.autocast(device.type, dtype=torch.bfloat16, enabled=amp):
                     out = forward_detr(model, x, cfg.inputs, labels)
+            loss = out.loss
+            dense_parts: dict[str, float] = {}
+            if cfg.dense_aux > 0:
+                dense, dense_parts = dense_loss(
+                    out.enc_outputs_class,
+                    out.enc_outputs_coord_logits,
+                    labels,
+                    [tuple(t.shape[-2:]) for t in out.encoder_last_hidden_state],
+                    cfg.image_size,
+                )
+                loss = loss + cfg.dense_aux * dense
             opt.zero_grad(set_to_none=True)
-            out.loss.backward()
+            loss.backward()
             if cfg.grad_clip > 0:
                 torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
             opt.step()
-            rec = {"loss": float(out.loss.detach())}
+            rec = {"loss": float(loss.detach()), **dense_parts}
             for k in ("loss_ce", "loss_vfl", "loss_bbox", "loss_giou"):
                 if out.loss_dict and k in out.loss_dict:
                     rec[k] = float(out.loss_dict[k].detach())
@@ -886,6 +905,8 @@ def _request(cfg: PerceptionConfig, train: list[str], meta: dict[str, Any]) -> d
         d.pop(k)
     if d["levels"] == [2, 3, 4]:
         d.pop("levels")  # the default, so detectors saved before the field existed are reused
+    if d["dense_aux"] == 0.0:
+        d.pop("dense_aux")  # likewise
     return {"scenes": train, "categories": list(meta["categories"]), "config": d, "seed": cfg.seed}
 
 

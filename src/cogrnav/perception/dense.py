@@ -23,6 +23,9 @@ targets), L1 and GIoU on the boxes, each normalised by the number of positives.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from functools import lru_cache
+
 import torch
 import torch.nn.functional as F
 from torch import Tensor
@@ -32,15 +35,23 @@ RADIUS = 1.5
 
 
 def token_grid(
-    shapes: list[tuple[int, int]], image_size: int
+    shapes: Sequence[tuple[int, int]], image_size: int
 ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
     """The encoder tokens in RT-DETR's flattening order (level by level, row-major).
 
     Returns cell centres ``(N, 2)`` in pixels (x, y), each token's level ``(N,)`` (0 = finest),
     its stride in pixels ``(N,)`` and the per-level allowed range of a box's longer side
     ``(L, 2)`` in pixels: the finest level takes boxes up to 8 strides, the coarsest from 2
-    strides up, the levels between both bounds (overlapping, as FCOS's ranges do).
+    strides up, the levels between both bounds (overlapping, as FCOS's ranges do). Cached per
+    (shapes, size): every training step asks for the same grid. Do not modify the results.
     """
+    return _token_grid(tuple((int(h), int(w)) for h, w in shapes), image_size)
+
+
+@lru_cache(maxsize=16)
+def _token_grid(
+    shapes: tuple[tuple[int, int], ...], image_size: int
+) -> tuple[Tensor, Tensor, Tensor, Tensor]:
     cs, lv, st, ranges = [], [], [], []
     n = len(shapes)
     for i, (h, w) in enumerate(shapes):

@@ -137,3 +137,13 @@ def test_dense_aux_needs_rt_detr_and_stays_out_of_the_default_fingerprint(tmp_pa
     assert _config(Train(data=tmp_path, preset="quick", dense_aux=0.5)).detr.dense_aux == 0.5
     with pytest.raises(UsageError, match="--dense-aux"):
         Train(data=tmp_path, preset="quick", dense_aux=-1.0).validate()
+
+
+def test_a_batch_without_gt_is_all_negatives() -> None:
+    logits = torch.zeros(2, 84, 3, requires_grad=True)
+    empty = {"class_labels": torch.zeros(0, dtype=torch.long), "boxes": torch.zeros(0, 4)}
+    loss, parts = dense_loss(logits, torch.zeros(2, 84, 4), [empty, empty],
+                             [(8, 8), (4, 4), (2, 2)], 64)  # fmt: skip
+    loss.backward()
+    assert parts["dense_pos"] == 0.0 and torch.isfinite(loss) and loss > 0
+    assert logits.grad is not None and (logits.grad > 0).all()  # pushes every score down

@@ -168,15 +168,11 @@ def dense_loss(
         cols.append(idx)
         cls.append(lab["class_labels"].to(logits.device)[g])
     num = max(1, sum(int(x.numel()) for x in cols))
-    if not cols:
-        zero = logits.sum() * 0.0
+    if not cols:  # no gt in the batch: every token is a negative
         loss_vfl = F.binary_cross_entropy_with_logits(
             logits, target, weight=alpha * logits.sigmoid().detach().pow(gamma), reduction="sum"
         )
-        return loss_vfl / num + zero, {
-            "dense_vfl": float(loss_vfl.detach()) / num,
-            "dense_pos": 0.0,
-        }
+        return loss_vfl / num, {"dense_vfl": float(loss_vfl.detach()) / num, "dense_pos": 0.0}
     pb, gb = torch.cat(pred_pos), torch.cat(gt_pos)
     r, k, y = torch.cat(rows), torch.cat(cols), torch.cat(cls)
     iou, giou = paired_giou(pb, gb)

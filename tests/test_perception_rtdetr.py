@@ -324,3 +324,35 @@ def test_levels_add_the_stride_4_map_and_keep_the_default_fingerprint(baked) -> 
     assert "levels" not in _request(cfg, ["a"], meta)["config"]
     cfg.detr = d
     assert _request(cfg, ["a"], meta)["config"]["levels"] == [1, 2, 3, 4]
+
+
+def test_detector_fit_tool_scores_queries_and_encoder_proposals(
+    baked: tuple[Path, dict, PerceptionConfig],
+) -> None:
+    import subprocess
+    import sys
+
+    root, _, _ = baked
+    tool = Path(__file__).resolve().parents[1] / "tools" / "detector_fit.py"
+    res = subprocess.run(
+        [sys.executable, str(tool), "--data", str(root), "--splits", "train", "test",
+         "--views", "4", "--threads", "1"],
+        capture_output=True, text=True, check=True,
+    )  # fmt: skip
+    lines = res.stdout.splitlines()
+    assert [ln.split()[:2] for ln in lines] == [
+        ["train", "queries"], ["train", "encoder"], ["test", "queries"], ["test", "encoder"]
+    ]  # fmt: skip
+    assert all("mAP@0.5" in ln and "(4 views)" in ln for ln in lines)
+
+
+def test_detector_fit_nms_keeps_the_best_of_overlapping_boxes() -> None:
+    import importlib.util
+
+    tool = Path(__file__).resolve().parents[1] / "tools" / "detector_fit.py"
+    spec = importlib.util.spec_from_file_location("detector_fit", tool)
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    boxes = np.array([[0, 0, 10, 10], [1, 1, 11, 11], [20, 20, 30, 30]], dtype=np.float32)
+    assert mod.nms(boxes, np.array([0.5, 0.9, 0.1])).tolist() == [1, 2]

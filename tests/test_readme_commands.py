@@ -95,3 +95,58 @@ def test_readme_step_by_step_commands_run(
               "report/report.md"):  # fmt: skip
         assert (tmp_path / p).is_file(), p
     assert list((tmp_path / "figs").iterdir())
+
+
+def learned_detection_commands() -> list[str]:
+    """The command lines of the README's "Oracle vs learned detections" block."""
+    section = README.read_text().split("**Oracle vs learned detections**", 1)[1]
+    block = section.split("```bash", 1)[1].split("```", 1)[0]
+    return [shlex.join(w) for raw in block.splitlines() if (w := shlex.split(raw, comments=True))]
+
+
+def test_readme_learned_detection_commands_run(
+    smoke_root: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The block that made the README's oracle-vs-learned table, exactly as printed, on a copy
+    of the smoke bake standing in for ``runs/quick/data``; the quick training and detector
+    presets are shrunk to seconds (the command lines are unchanged)."""
+    import dataclasses
+    import json
+
+    from cogrnav.cli import main
+    from cogrnav.perception import config as perception_config
+    from cogrnav.train import config as train_config
+
+    shutil.copytree(smoke_root, tmp_path / "runs" / "quick" / "data")
+    monkeypatch.chdir(tmp_path)
+    tiny = dict(train_config.PRESETS["smoke"], total_frames=64, checkpoint_every=32, log_every=32,
+                num_envs=2, eval_episodes=4, eval_max_steps=10)  # fmt: skip
+    monkeypatch.setitem(train_config.PRESETS, "quick", tiny)
+    small_detr = dataclasses.replace(
+        perception_config.DETR_PRESETS[("smoke", "rt_detr")], train_bf16=False, score_threshold=0.0
+    )
+    monkeypatch.setitem(
+        perception_config.PRESETS,
+        "quick",
+        dataclasses.replace(perception_config.PRESETS["quick"], detr=small_detr),
+    )
+    torch.set_num_threads(1)
+    cmds = learned_detection_commands()
+    assert [c.split()[:2] for c in cmds] == [
+        ["cogrnav", "detector"], ["cogrnav", "run"], ["mkdir", "-p"], ["cp", "-r"],
+        ["cogrnav", "detector"], ["cogrnav", "run"],
+    ]  # fmt: skip
+    for cmd in cmds:
+        words = shlex.split(cmd)
+        if words[0] == "mkdir":
+            Path(words[2]).mkdir(parents=True)
+        elif words[0] == "cp":
+            shutil.copytree(words[2], words[3])
+        else:
+            assert main(words[1:]) == 0, cmd
+    oracle = json.loads(Path("runs/quick/data/dataset.json").read_text())["stages"]["detr"]
+    learned = json.loads(Path("runs/quickdet/data/dataset.json").read_text())["stages"]["detr"]
+    assert oracle["label"] == "oracle-detection" and learned["label"] == "detr"
+    assert learned["arch"] == "rt_detr"
+    assert "detections: ORACLE" in Path("runs/quick4/report/report.md").read_text()
+    assert "detections: learned rt_detr" in Path("runs/quickdet/report/report.md").read_text()

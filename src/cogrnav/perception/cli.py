@@ -74,6 +74,9 @@ class Train:
     dense_aux: float | None = None
     """RT-DETR: weight of the training-only one-to-many loss on every encoder token (0 = off;
     see ``DetrTrainConfig.dense_aux``)."""
+    zoom: float | None = None
+    """Pixels: random zoom-in crops in training, window side uniform in [1 - zoom, 1] (0 = off;
+    see ``DetrTrainConfig.zoom``)."""
     lr: float | None = None
     """Override the transformer learning rate (the backbone's keeps the preset's ratio)."""
     device: Literal["auto", "cpu", "cuda"] | None = None
@@ -108,6 +111,8 @@ class Train:
         check_range("--curve-every", self.curve_every, low=0)
         if self.dense_aux is not None and not self.dense_aux >= 0:
             raise UsageError(f"--dense-aux must be >= 0, got {self.dense_aux!r}")
+        if self.zoom is not None and not 0.0 <= self.zoom < 1.0:
+            raise UsageError(f"--zoom must be in [0, 1), got {self.zoom!r}")
         if self.frozen_stages is not None and self.frozen_stages not in (0, 2, 3, 4):
             raise UsageError(f"--frozen-stages must be 0, 2, 3 or 4, got {self.frozen_stages!r}")
 
@@ -208,6 +213,8 @@ def _config(args: Train) -> PerceptionConfig:
             raise UsageError(f"--levels: {e}") from e
     if args.dense_aux is not None:
         d.dense_aux = args.dense_aux
+    if args.zoom is not None:
+        d.zoom = args.zoom
     if args.lr is not None:
         d.lr_backbone = d.lr_backbone * args.lr / d.lr
         d.lr = args.lr

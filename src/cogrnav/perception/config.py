@@ -68,6 +68,13 @@ class DetrTrainConfig:
     varifocal + L1 + GIoU), added to RT-DETR's one-to-one loss -- the hybrid assignment of
     H-DETR / Co-DETR, which speeds up DETR training. Inference and the saved model are plain
     RT-DETR. 0 = off (RT-DETR as published)."""
+    zoom: float = 0.0
+    """``inputs='pixels'``: random zoom-in crops during training. With probability 0.5 a
+    training view is cropped to a square window whose side is a uniform fraction in
+    ``[1 - zoom, 1]`` of the image's, at a uniform position, and resized back to
+    ``image_size`` (so objects grow by up to ``1 / (1 - zoom)``). Boxes are clipped to the
+    window; a box is kept if its pixel count times the kept fraction of its area is still
+    >= the dataset's ``visibility_min_pixels`` (the rule that made it a gt box). 0 = off."""
     train_bf16: bool = False
     """bfloat16 autocast during training where the device supports it (see
     ``PerceptionConfig.bf16``; about 2x faster on AMX CPUs); weights stay float32."""

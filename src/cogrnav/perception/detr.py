@@ -226,6 +226,45 @@ def init_backbone(model: Any, sd: dict[str, Tensor]) -> None:
         )
 
 
+def zoom_crop(
+    img: np.ndarray, gt: GtBoxes, frac: float, u: float, v: float, min_pixels: int
+) -> tuple[np.ndarray, GtBoxes]:
+    """A square zoom-in crop of a training view and its gt (``DetrTrainConfig.zoom``).
+
+    img ``(H, W, 3)``; the window's side is ``round(frac * min(H, W))`` px and its top-left
+    corner sits at fractions ``u``, ``v`` of the free range. Boxes (xyxy px) are clipped to the
+    window and shifted into its frame; a box survives if ``pixels * kept area / area`` is still
+    >= ``min_pixels`` (its pixel count is scaled the same way), so the crop keeps the dataset's
+    own visibility rule. Returns the crop (a view, not a copy) and the surviving gt.
+    """
+    h, w = img.shape[:2]
+    side = max(1, min(h, w, round(frac * min(h, w))))
+    x0 = round(u * (w - side))
+    y0 = round(v * (h - side))
+    b = gt.boxes.astype(np.float32).reshape(-1, 4)
+    c = np.stack(
+        [
+            np.clip(b[:, 0] - x0, 0, side),
+            np.clip(b[:, 1] - y0, 0, side),
+            np.clip(b[:, 2] - x0, 0, side),
+            np.clip(b[:, 3] - y0, 0, side),
+        ],
+        1,
+    )
+    area = np.maximum(b[:, 2] - b[:, 0], 0) * np.maximum(b[:, 3] - b[:, 1], 0)
+    kept = np.maximum(c[:, 2] - c[:, 0], 0) * np.maximum(c[:, 3] - c[:, 1], 0)
+    share = np.where(area > 0, kept / np.maximum(area, 1e-9), 0.0)
+    pixels = gt.pixels * share
+    keep = np.nonzero((pixels >= min_pixels) & (kept > 0))[0]
+    out = GtBoxes(
+        labels=gt.labels[keep],
+        boxes=c[keep].astype(np.float32).reshape(-1, 4),
+        pixels=np.floor(pixels[keep]).astype(np.int64),
+        object_ids=[gt.object_ids[i] for i in keep],
+    )
+    return img[y0 : y0 + side, x0 : x0 + side], out
+
+
 def _targets(gt: GtBoxes, width: int, height: int, flip: bool) -> dict[str, Tensor]:
     """gt xyxy pixels -> transformers' label dict (class_labels, boxes cxcywh in [0, 1])."""
     b = gt.boxes.astype(np.float32).reshape(-1, 4).copy()
@@ -452,6 +491,13 @@ def train_detr(
             "DETR training needs at least one TRAIN-split scene (dataset.json splits.train) "
             "with images.hdf5 and gt_boxes.json; bake a training scene first"
         )
+    if not 0.0 <= cfg.zoom < 1.0:
+        raise ValueError(f"DetrTrainConfig.zoom={cfg.zoom}: must be in [0, 1)")
+    if cfg.zoom and (cfg.inputs != "pixels" or cfg.frozen_stages):
+        raise ValueError(
+            f"DetrTrainConfig.zoom={cfg.zoom} crops the training images: it needs "
+            "inputs='pixels' and frozen_stages=0 (or zoom=0)"
+        )
     t0 = time.perf_counter()
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
@@ -496,6 +542,8 @@ def train_detr(
         )
     if cfg.dense_aux < 0:
         raise ValueError(f"DetrTrainConfig.dense_aux={cfg.dense_aux}: must be >= 0")
+    # A separate stream, so that zoom=0 samples exactly the views and flips it always did.
+    zoom_rng = np.random.default_rng([seed, 7])
     frozen = cfg.frozen_stages
     if frozen:
         if cfg.arch != "rt_detr" or use_maps:
@@ -558,13 +606,18 @@ def train_detr(
             for i, flip in zip(idx, flips, strict=True):
                 s, key = scenes[items[i][0]], items[i][1]
                 w, h = s.image_size()
+                gt = s.boxes(key, categories, min_pixels)
                 if bank is None and not frozen:
                     img = s.image(key)
+                    if cfg.zoom:
+                        z = zoom_rng.random(4)  # always four draws: the stream stays aligned
+                        if z[0] < 0.5:
+                            frac = 1.0 - cfg.zoom * z[1]
+                            img, gt = zoom_crop(img, gt, frac, z[2], z[3], min_pixels)
                     h, w = img.shape[:2]
                     if flip:
-                        img = np.ascontiguousarray(img[:, ::-1])
-                    imgs.append(img)
-                gt = s.boxes(key, categories, min_pixels)
+                        img = img[:, ::-1]
+                    imgs.append(np.ascontiguousarray(img))
                 n_boxes += len(gt.labels)
                 labels.append({k: v.to(device) for k, v in _targets(gt, w, h, bool(flip)).items()})
             if frozen:
@@ -905,8 +958,9 @@ def _request(cfg: PerceptionConfig, train: list[str], meta: dict[str, Any]) -> d
         d.pop(k)
     if d["levels"] == [2, 3, 4]:
         d.pop("levels")  # the default, so detectors saved before the field existed are reused
-    if d["dense_aux"] == 0.0:
-        d.pop("dense_aux")  # likewise
+    for k in ("dense_aux", "zoom"):
+        if d[k] == 0.0:
+            d.pop(k)  # likewise
     return {"scenes": train, "categories": list(meta["categories"]), "config": d, "seed": cfg.seed}
 
 

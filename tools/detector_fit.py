@@ -26,14 +26,14 @@ import numpy as np
 import torch
 
 from cogrnav.perception.ap import ImageDetections, box_iou, mean_average_precision
-from cogrnav.perception.data import SceneImages, min_pixels_of, to_tensor
+from cogrnav.perception.data import min_pixels_of
 from cogrnav.perception.detr import (
     DETR_WEIGHTS,
     _curve_items,
     _cxcywh_to_xyxy_pixels,
-    forward_detr,
     load_detr,
     query_predictions,
+    subset_outputs,
     uses_sigmoid,
 )
 
@@ -94,26 +94,17 @@ def main(argv: list[str] | None = None) -> int:
     for split in args.splits:
         items = _curve_items([args.data / s for s in meta["splits"][split]], args.views)
         recs: dict[str, list[ImageDetections]] = {"queries": [], "encoder": []}
-        by_dir: dict[Path, list[str]] = {}
-        for d, k in items:
-            by_dir.setdefault(d, []).append(k)
         with torch.no_grad():
-            for d, keys in by_dir.items():
-                with SceneImages(d) as s:
-                    w, h = s.image_size()
-                    for i in range(0, len(keys), 32):
-                        ks = keys[i : i + 32]
-                        x = to_tensor([s.image(k) for k in ks], size)
-                        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
-                            out = forward_detr(model, x, "pixels")
-                        for j, k in enumerate(ks):
-                            gt = s.boxes(k, cats, min_px)
-                            q = query_predictions(out.logits[j].float(),
-                                                  out.pred_boxes[j].float(), w, h, True)  # fmt: skip
-                            e = encoder_predictions(out.enc_outputs_class[j],
-                                                    out.enc_outputs_coord_logits[j], w, h)  # fmt: skip
-                            recs["queries"].append(ImageDetections(*q, gt.boxes, gt.labels))
-                            recs["encoder"].append(ImageDetections(*e, gt.boxes, gt.labels))
+            for s, keys, out in subset_outputs(model, items, size, torch.device("cpu"), bf16):
+                w, h = s.image_size()
+                for j, k in enumerate(keys):
+                    gt = s.boxes(k, cats, min_px)
+                    q = query_predictions(out.logits[j].float(), out.pred_boxes[j].float(),
+                                          w, h, True)  # fmt: skip
+                    e = encoder_predictions(out.enc_outputs_class[j],
+                                            out.enc_outputs_coord_logits[j], w, h)  # fmt: skip
+                    recs["queries"].append(ImageDetections(*q, gt.boxes, gt.labels))
+                    recs["encoder"].append(ImageDetections(*e, gt.boxes, gt.labels))
         for mode, r in recs.items():
             m, ap_c, _ = mean_average_precision(r, len(cats), 0.5)
             per = " ".join(f"{c}:{a:.2f}" for c, a in zip(cats, ap_c, strict=True)

@@ -716,6 +716,29 @@ def _curve_items(scene_dirs: list[Path], n: int) -> list[tuple[Path, str]]:
 
 
 @torch.no_grad()
+def subset_outputs(
+    model: Any,
+    items: list[tuple[Path, str]],
+    image_size: int,
+    device: torch.device,
+    amp: bool,
+    batch_size: int = 32,
+) -> Iterator[tuple[SceneImages, list[str], Any]]:
+    """The detector's pixel forward over ``(scene dir, key)`` views, grouped by scene, in batches
+    of ``batch_size``: yields ``(open scene, keys, output)`` (the scene is open while in use)."""
+    by_dir: dict[Path, list[str]] = {}
+    for d, k in items:
+        by_dir.setdefault(d, []).append(k)
+    for d, keys in by_dir.items():
+        with SceneImages(d) as s:
+            for i in range(0, len(keys), batch_size):
+                ks = keys[i : i + batch_size]
+                x = to_tensor([s.image(k) for k in ks], image_size).to(device)
+                with torch.autocast(device.type, dtype=torch.bfloat16, enabled=amp):
+                    out = forward_detr(model, x, "pixels")
+                yield s, ks, out
+
+
 def _curve_map(
     model: Any,
     items: list[tuple[Path, str]],
@@ -727,21 +750,12 @@ def _curve_map(
 ) -> float:
     records: list[ImageDetections] = []
     sig = uses_sigmoid(model)
-    by_dir: dict[Path, list[str]] = {}
-    for d, k in items:
-        by_dir.setdefault(d, []).append(k)
-    for d, keys in by_dir.items():
-        with SceneImages(d) as s:
-            w, h = s.image_size()
-            for i in range(0, len(keys), 32):
-                ks = keys[i : i + 32]
-                x = to_tensor([s.image(k) for k in ks], cfg.image_size).to(device)
-                with torch.autocast(device.type, dtype=torch.bfloat16, enabled=amp):
-                    out = forward_detr(model, x, "pixels")
-                for j, k in enumerate(ks):
-                    b, sc, lb = query_predictions(out.logits[j], out.pred_boxes[j], w, h, sig)
-                    gt = s.boxes(k, categories, min_pixels)
-                    records.append(ImageDetections(b, sc, lb, gt.boxes, gt.labels))
+    for s, keys, out in subset_outputs(model, items, cfg.image_size, device, amp):
+        w, h = s.image_size()
+        for j, k in enumerate(keys):
+            b, sc, lb = query_predictions(out.logits[j], out.pred_boxes[j], w, h, sig)
+            gt = s.boxes(k, categories, min_pixels)
+            records.append(ImageDetections(b, sc, lb, gt.boxes, gt.labels))
     m, _, _ = mean_average_precision(records, len(categories), 0.5)
     return 0.0 if math.isnan(m) else round(float(m), 4)
 

@@ -31,6 +31,7 @@ LONG_VERBS: list[tuple[list[str], list[str]]] = [
     (["detector", "train"], ["--data", "d"]),
     (["detector", "eval"], ["--data", "d"]),
     (["detector", "export"], ["--data", "d"]),
+    (["detector", "calibrate"], ["--data", "d"]),
     (["commonsense", "build"], ["--out", "p.json"]),
     (["deploy", "sim"], ["--checkpoint", "c"]),
     (["deploy", "bag"], ["--checkpoint", "c", "--in", "i", "--out", "o", "--target", "Bowl"]),
@@ -54,6 +55,7 @@ def _parse(verb: list[str], args: list[str]) -> object:
         "detector train": "cogrnav.perception.cli:Train",
         "detector eval": "cogrnav.perception.cli:Eval",
         "detector export": "cogrnav.perception.cli:Export",
+        "detector calibrate": "cogrnav.perception.cli:Calibrate",
         "commonsense build": "cogrnav.commonsense.cli:BuildCfg",
         "deploy sim": "cogrnav.deploy.cli:SimConfig",
         "deploy bag": "cogrnav.deploy.cli:BagConfig",
@@ -142,6 +144,7 @@ def test_eval_quiet_keeps_the_table_drops_the_status(
         ["detector", "eval", "--threads", "-2"],
         ["detector", "export", "--batch-size", "0"],
         ["detector", "export", "--score-threshold", "1.5"],
+        ["detector", "calibrate", "--batch-size", "0"],
     ],
     ids=lambda a: " ".join(a[1:3]),
 )

@@ -293,3 +293,59 @@ def test_fine_tuning_from_a_local_pretrained_detector_replaces_the_class_head(
     with pytest.raises(FileNotFoundError, match="save_pretrained"):
         bad = dataclasses.replace(cfg, init_from=tmp_path / "nothing")
         train_detr([root / "FloorPlan1"], meta["categories"], 1, bad, torch.device("cpu"), 0, None)
+
+
+def test_export_uses_the_thresholds_chosen_on_val(
+    trained, tmp_path: Path, capsys, monkeypatch
+) -> None:
+    """`detector calibrate` writes per-class thresholds into the provenance; `detector export`
+    (and the bake's stage, and the footnote) then use them without a flag."""
+    import shutil
+
+    import cogrnav.perception.detr as detr_mod
+    from cogrnav.cli import main as cogrnav_main
+    from cogrnav.perception.slots import SlotScores
+    from cogrnav.train.aids import detector_label
+
+    src, meta, _ = trained
+    root = tmp_path / "data"
+    shutil.copytree(src, root)
+    cats = list(meta["categories"])
+    C = len(cats)
+    real = detr_mod.evaluate_with_slots
+    n = 400  # more views than the 4 of the toy's val so every class can be placed
+
+    def slots_from_the_real_forward(model, scene_dirs, *a, **k):
+        res, s = real(model, scene_dirs, *a, **k)
+        # Keep the real forward (and its record) but make the slots placeable: class k is
+        # present, and hit, exactly when its score clears (k + 1) / (C + 2).
+        rng = np.random.default_rng(len(scene_dirs))
+        scores = rng.random((n, C))
+        hit = scores >= (np.arange(C) + 1) / (C + 2)
+        return res, SlotScores(scores, hit, hit.copy())
+
+    monkeypatch.setattr(detr_mod, "evaluate_with_slots", slots_from_the_real_forward)
+    assert cogrnav_main(["detector", "calibrate", "--data", str(root)]) == 0
+    assert "export thresholds chosen on val" in capsys.readouterr().out
+    rec = json.loads((root / DETR_WEIGHTS / "provenance.json").read_text())["thresholds"]
+    assert rec["split"] == "val" and rec["fallback"] == [] and set(rec["per_class"]) == set(cats)
+    assert "test" in rec and rec["per_class_f1"] == 1.0  # the cuts are found exactly
+    vec = np.array([rec["per_class"][c] for c in cats])
+    assert (np.diff(vec) > 0).all()  # one threshold per class, in the order of their cuts
+
+    assert cogrnav_main(["detector", "export", "--data", str(root), "--no-progress"]) == 0
+    st = json.loads((root / "dataset.json").read_text())["stages"]["detr"]
+    assert st["export_threshold"] == "per-class, chosen on val" and st["score_threshold"] is None
+    assert "threshold per-class, chosen on val" in detector_label(root)
+    with h5py.File(root / "FloorPlan22" / DETECTION_FILE) as f:
+        for key in f:
+            lab, sc = f[key]["labels"][()], f[key]["scores"][()]
+            assert (sc >= vec[lab].astype(np.float32)).all()
+    # the bake's stage reads the same thresholds (no explicit config threshold)
+    from cogrnav.perception.stages import DetectionStage
+
+    cfg = tiny_cfg()
+    cfg.detr.score_threshold = None
+    assert np.allclose(DetectionStage(cfg)._models(root)["thresholds"], vec)
+    cfg.detr.score_threshold = 0.5  # an explicit one wins
+    assert DetectionStage(cfg)._models(root)["thresholds"] == 0.5

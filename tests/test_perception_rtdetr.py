@@ -235,6 +235,14 @@ def test_footnote_names_the_learned_detector_and_its_held_out_map(tmp_path: Path
     assert detector_label(meta(rt)) == "learned rt_detr (test mAP@0.5 0.215)"
     assert detector_label(meta({"detector": "detr"})) == "learned detr"
     assert detector_label(meta({"detector": "oracle"})) == "oracle"
+    # the export threshold reaches the footnote too (before it was recorded: the number)
+    chosen = {**rt, "export_threshold": "per-class, chosen on val"}
+    assert detector_label(meta(chosen)) == (
+        "learned rt_detr (test mAP@0.5 0.215; threshold per-class, chosen on val)"
+    )
+    assert detector_label(meta({**rt, "score_threshold": 0.1})) == (
+        "learned rt_detr (test mAP@0.5 0.215; threshold 0.1)"
+    )
     aids = {"oracle_detections": False, "detector": detector_label(meta(rt))}
     assert _text("oracle_detections", False, aids) == (
         "detections: learned rt_detr (test mAP@0.5 0.215)"

@@ -51,6 +51,9 @@ def test_teacher_selection_defaults() -> None:
     foot = aids_footnote([{"teacher_select": "test"}])
     assert "PR teacher: best test SR (as the paper)" in foot
     assert "PR teacher: best val SR" in aids_footnote([{"teacher_select": "val"}])
+    # a run without a teacher leaves the teacher out of its footnote (no empty "; ;" part)
+    none = aids_footnote([{"teacher_select": None, "lr": 0.001}])
+    assert "PR teacher" not in none and "; ;" not in none and "lr 0.001" in none
 
 
 def test_pr_stage1_fraction_flag_and_range() -> None:

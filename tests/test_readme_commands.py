@@ -123,7 +123,7 @@ def test_readme_learned_detection_commands_run(
                 num_envs=2, eval_episodes=4, eval_max_steps=10)  # fmt: skip
     monkeypatch.setitem(train_config.PRESETS, "quick", tiny)
     small_detr = dataclasses.replace(
-        perception_config.DETR_PRESETS[("smoke", "rt_detr")], train_bf16=False, score_threshold=0.0
+        perception_config.DETR_PRESETS[("smoke", "rt_detr")], train_bf16=False
     )
     monkeypatch.setitem(
         perception_config.PRESETS,
@@ -149,4 +149,11 @@ def test_readme_learned_detection_commands_run(
     assert oracle["label"] == "oracle-detection" and learned["label"] == "detr"
     assert learned["arch"] == "rt_detr"
     assert "detections: ORACLE" in Path("runs/quick4/report/report.md").read_text()
-    assert "detections: learned rt_detr" in Path("runs/quickdet/report/report.md").read_text()
+    report = Path("runs/quickdet/report/report.md").read_text()
+    assert "detections: learned rt_detr" in report
+    # the export's thresholds were chosen on val by `detector train` (or, for a detector that
+    # finds nothing there, the default) and the footnote says which
+    assert "thresholds" in json.loads(
+        Path("runs/quick/data/weights/detr/provenance.json").read_text()
+    )
+    assert learned["export_threshold"] in report

@@ -152,7 +152,7 @@ class DetrDetector:
         model: Any,
         inputs: str,
         image_size: int,
-        threshold: float,
+        threshold: float | np.ndarray,
         device: torch.device,
         kind: str,
         category_of_label: np.ndarray | None = None,
@@ -163,14 +163,20 @@ class DetrDetector:
         self.model = model.eval()
         self.inputs = inputs
         self.image_size = int(image_size)
-        self.threshold = float(threshold)
+        # One for every class, or (C,) per category (the dataset detector's chosen ones).
+        self.threshold: float | np.ndarray = (
+            np.asarray(threshold, dtype=np.float64) if np.ndim(threshold) else float(threshold)  # type: ignore[arg-type]
+        )
         self.device = device
         self.kind = kind
         self.category_of_label = category_of_label  # (L,) category index or -1 (COCO models)
         self.num_categories = num_categories
         self.missing = list(missing or [])
         self.info = {"kind": kind, "inputs": inputs, "image_size": image_size, **(info or {})}
-        self.info["threshold"] = self.threshold
+        t = self.threshold
+        self.info["threshold"] = (
+            [None if np.isinf(v) else float(v) for v in t] if isinstance(t, np.ndarray) else t
+        )
 
     def supports(self, target: str) -> None:
         if target in self.missing:
@@ -254,7 +260,7 @@ def make_detector(
     if kind == "oracle":
         return OracleDetector(list(family.categories), min_pixels_of(ds.meta))
     if kind == "dataset":
-        from cogrnav.perception.detr import DETR_WEIGHTS, inputs_of, load_detr
+        from cogrnav.perception.detr import DETR_WEIGHTS, export_thresholds, inputs_of, load_detr
 
         try:
             model, prov = load_detr(ds.root / DETR_WEIGHTS, device)
@@ -264,14 +270,17 @@ def make_detector(
                 "`cogrnav detector train --data ROOT`)"
             ) from None
         cfg = prov.get("config", {})
+        # The export's own thresholds (per class, chosen on val), so the robot sees what the
+        # agent was trained on; --threshold sets one for every class.
+        thr, how = export_thresholds(prov, list(family.categories), threshold)
         return DetrDetector(
             model,
             inputs_of(prov),
             int(image_size or cfg.get("image_size", 224)),
-            float(threshold if threshold is not None else cfg.get("score_threshold", 0.1)),
+            thr,
             device,
             "detr",
-            info={"path": str(ds.root / DETR_WEIGHTS), "eval": prov.get("eval")},
+            info={"path": str(ds.root / DETR_WEIGHTS), "eval": prov.get("eval"), "thresholds": how},
         )
     if kind.startswith("hf:"):
         folder = Path(kind[3:])

@@ -1,8 +1,11 @@
-"""``cogrnav detector train|eval|export``: the DETR detector of a baked dataset.
+"""``cogrnav detector train|eval|calibrate|export``: the DETR detector of a baked dataset.
 
 * ``train``  -- train DETR on the dataset's TRAIN scenes (images + gt boxes), evaluate it on the
-  held-out splits (mAP@0.5 per category) and save it with provenance under ``ROOT/weights/detr``.
-* ``eval``   -- mAP@0.5 per category of a saved detector on one split.
+  held-out splits (mAP@0.5 per category), choose the export's per-class score thresholds on val
+  (slot F1, :mod:`cogrnav.perception.slots`) and save it all under ``ROOT/weights/detr``.
+* ``eval``   -- mAP@0.5 per category of a saved detector on one split, and the precision /
+  recall / F1 of the detections the export would write there.
+* ``calibrate`` -- (re)choose a saved detector's export thresholds on val.
 * ``export`` -- write ``detr_features_22cls.hdf5`` for every scene (or ``--scenes``) with the
   saved detector, and record it in dataset.json ``stages.detr``.
 
@@ -147,6 +150,32 @@ class Eval:
 
 
 @dataclass
+class Calibrate:
+    """Choose a saved detector's per-class export thresholds on the val split (slot F1) and
+    write them into its provenance; also report them on test (never used to choose)."""
+
+    data: Path
+    """Dataset root."""
+    weights: Path | None = None
+    """Detector folder; default ROOT/weights/detr."""
+    device: Literal["auto", "cpu", "cuda"] = "cpu"
+    """Where to run."""
+    threads: int = 0
+    """torch intra-op threads (0 = torch default)."""
+    batch_size: int = 32
+    """Views per forward pass."""
+    progress: bool = True
+    """Accepted like every long verb's ``--no-progress`` (this subcommand shows no bar)."""
+    quiet: bool = False
+    """Print only the results, warnings and errors."""
+
+    def validate(self) -> None:
+        """Range-check the numeric flags (:class:`~cogrnav.errors.UsageError` naming the flag)."""
+        check_range("--batch-size", self.batch_size, none_ok=False)
+        check_range("--threads", self.threads, low=0)
+
+
+@dataclass
 class Export:
     """Write detr_features_22cls.hdf5 for the dataset's scenes with a saved detector."""
 
@@ -157,7 +186,9 @@ class Export:
     weights: Path | None = None
     """Detector folder; default ROOT/weights/detr."""
     score_threshold: float | None = None
-    """Keep a class's best query if its probability is >= this; default the trained config's."""
+    """Keep a class's best query if its probability is >= this, for every class; default the
+    per-class thresholds chosen on val (`cogrnav detector calibrate`), or, for a detector without
+    them, the trained config's single threshold."""
     device: Literal["auto", "cpu", "cuda"] = "cpu"
     """Where to run."""
     threads: int = 0
@@ -243,6 +274,36 @@ def _print_eval(split: str, res: dict[str, Any]) -> None:
         print(f"  {c:<14} AP {shown}  gt {n}")
 
 
+def _print_slots(split: str, rep: dict[str, Any]) -> None:
+    m = rep["micro"]
+    print(
+        f"{split}: export at {rep['thresholds']}: slot precision {m['precision']}, recall "
+        f"{m['recall']}, F1 {m['f1']}; {rep['written_per_view']} detections a view "
+        f"({rep['present_per_view']} classes present)"
+    )
+
+
+def _print_thresholds(rec: dict[str, Any] | None) -> None:
+    if rec is None:
+        print("export thresholds: not chosen (the detector finds nothing on val)")
+        return
+    print(
+        f"export thresholds chosen on val ({rec['views']} views): per class, val slot F1 "
+        f"{rec['per_class_f1']} (one threshold for all, {rec['global']:.3f}: {rec['global_f1']})"
+    )
+    for c, t in rec["per_class"].items():
+        f1 = rec["val"]["per_class"][c]["f1"]
+        if c in rec["fallback"]:
+            note = f"  (the single threshold: < {rec['min_positives']} val positives)"
+        else:
+            note = ""
+        shown = "  off" if t is None else f"{t:.3f}"
+        print(f"  {c:<14} {shown}  val F1 {f1}{note}")
+    for split in ("val", "test"):
+        if split in rec:
+            _print_slots(split, {"thresholds": "the chosen thresholds", **rec[split]})
+
+
 def run_train(args: Train) -> dict[str, Any]:
     from cogrnav.perception.detr import train_or_reuse
     from cogrnav.perception.stages import load_resnet
@@ -264,12 +325,38 @@ def run_train(args: Train) -> dict[str, Any]:
     )
     for split, res in prov.get("eval", {}).items():
         _print_eval(split, res)
+    if "thresholds" in prov:
+        _print_thresholds(prov["thresholds"])
+    return prov
+
+
+def run_calibrate(args: Calibrate) -> dict[str, Any]:
+    from cogrnav.perception.detr import calibrate_saved
+
+    root = Path(args.data)
+    meta = _read_meta(root)
+    try:
+        prov = calibrate_saved(
+            root, meta, None, args.device, args.batch_size, log.info, weights=args.weights
+        )
+    except (ValueError, FileNotFoundError) as e:
+        raise SystemExit(str(e)) from e
+    _print_thresholds(prov.get("thresholds"))
+    if prov.get("thresholds") is None:
+        raise SystemExit(f"{root}: no export thresholds chosen; train the detector longer")
     return prov
 
 
 def run_eval(args: Eval) -> dict[str, Any]:
     from cogrnav.perception.data import min_pixels_of, resolve_device, split_scenes
-    from cogrnav.perception.detr import DETR_WEIGHTS, evaluate_detr, inputs_of, load_detr
+    from cogrnav.perception.detr import (
+        DETR_WEIGHTS,
+        evaluate_with_slots,
+        export_thresholds,
+        inputs_of,
+        load_detr,
+    )
+    from cogrnav.perception.slots import slot_report
 
     root = Path(args.data)
     meta = _read_meta(root)
@@ -278,7 +365,7 @@ def run_eval(args: Eval) -> dict[str, Any]:
         raise SystemExit(f"{root / 'dataset.json'}: split {args.split!r} has no scenes")
     device = resolve_device(args.device)
     model, prov = load_detr(args.weights or root / DETR_WEIGHTS, device)
-    res = evaluate_detr(
+    res, slots = evaluate_with_slots(
         model,
         [root / s for s in scenes],
         list(meta["categories"]),
@@ -290,6 +377,9 @@ def run_eval(args: Eval) -> dict[str, Any]:
         bool(prov.get("train_bf16", False)),
     )
     _print_eval(args.split, res)
+    thr, how = export_thresholds(prov, list(meta["categories"]))
+    res["export_slots"] = {"thresholds": how, **slot_report(slots, list(meta["categories"]), thr)}
+    _print_slots(args.split, res["export_slots"])
     if args.out is not None:
         write_json_atomic(args.out, res, indent=1)
     return res
@@ -297,7 +387,7 @@ def run_eval(args: Eval) -> dict[str, Any]:
 
 def run_export(args: Export) -> list[dict[str, Any]]:
     from cogrnav.perception.data import resolve_device
-    from cogrnav.perception.detr import DETR_WEIGHTS, inputs_of, load_detr
+    from cogrnav.perception.detr import DETR_WEIGHTS, export_thresholds, inputs_of, load_detr
     from cogrnav.perception.stages import DETECTION_COLUMNS, write_detections
 
     root = Path(args.data)
@@ -309,12 +399,10 @@ def run_export(args: Export) -> list[dict[str, Any]]:
         detector="detr", device=args.device, batch_size=args.batch_size, torch_threads=args.threads
     )
     cfg.progress = args.progress
-    cfg.detr.score_threshold = (
-        args.score_threshold
-        if args.score_threshold is not None
-        else float(prov["config"]["score_threshold"])
-    )
+    thresholds, how = export_thresholds(prov, list(meta["categories"]), args.score_threshold)
+    log.info(f"export thresholds: {how}")
     models = {
+        "thresholds": thresholds,
         "detr": model,
         "image_size": int(prov["config"]["image_size"]),
         "inputs": inputs_of(prov),
@@ -338,8 +426,10 @@ def run_export(args: Export) -> list[dict[str, Any]]:
         "label": "detr",
         "columns": DETECTION_COLUMNS,
         "weights": str(wdir),
-        "score_threshold": cfg.detr.score_threshold,
         **{k: v for k, v in prov.items() if k not in ("loss_curve",)},
+        "export_threshold": how,
+        # One number when one threshold was used for every class, else the per-class record.
+        "score_threshold": thresholds if isinstance(thresholds, float) else None,
     }
     write_json_atomic(root / "dataset.json", meta, indent=1)
     return infos
@@ -347,7 +437,7 @@ def run_export(args: Export) -> list[dict[str, Any]]:
 
 def main(argv: list[str] | None = None) -> int:
     args = tyro.extras.subcommand_cli_from_dict(
-        {"train": Train, "eval": Eval, "export": Export},
+        {"train": Train, "eval": Eval, "calibrate": Calibrate, "export": Export},
         prog="cogrnav detector",
         args=sys.argv[1:] if argv is None else argv,
         description=__doc__,
@@ -362,6 +452,8 @@ def main(argv: list[str] | None = None) -> int:
         run_train(args)
     elif isinstance(args, Eval):
         run_eval(args)
+    elif isinstance(args, Calibrate):
+        run_calibrate(args)
     else:
         run_export(args)
     return 0

@@ -15,6 +15,10 @@ from typing import Any, Literal
 PresetName = Literal["smoke", "quick", "paper"]
 
 
+DEFAULT_SCORE_THRESHOLD = 0.1
+"""The export's single threshold when none was chosen on val (the softmax DETR's usual 0.1)."""
+
+
 @dataclass
 class DetrTrainConfig:
     """Size and optimisation of the DETR-family detector (``transformers``' DETR or RT-DETR)."""
@@ -118,8 +122,11 @@ class DetrTrainConfig:
     self-pretrained one), as DETR starts from an ImageNet backbone. False = random backbone."""
     flip: bool = True
     """Random horizontal flips during training (boxes flipped with the image); pixels only."""
-    score_threshold: float = 0.1
-    """Export: a class's best query is written only if its class probability is at least this."""
+    score_threshold: float | None = None
+    """Export: a class's best query is written only if its class probability is at least this,
+    for every class. None = the per-class thresholds chosen on val after training
+    (:mod:`cogrnav.perception.slots`), or :data:`DEFAULT_SCORE_THRESHOLD` where none could be
+    chosen (no val split, or no true positive there)."""
     eval_splits: tuple[str, ...] = ("val", "test")
     """Held-out splits evaluated (mAP@0.5 per category) after training inside ``bake``."""
     log_every: int = 50

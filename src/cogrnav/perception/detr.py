@@ -11,9 +11,11 @@ ImageNet backbone; transformers keeps its batch norms frozen, as DETR does.
 Ground truth = every gt box of a dataset category with >= ``visibility_min_pixels`` pixels.
 
 Export (the lineage's ``detr_features_22cls.hdf5`` layout): for each class ``c`` the query with
-the highest probability of ``c`` (softmax over C + 1 with the no-object class) is kept if that
-probability is >= ``score_threshold``; its row holds the 256-d decoder output of that query
-(``outputs.last_hidden_state``), the probability, ``c`` and the query's box in pixels.
+the highest probability of ``c`` (softmax over C + 1 with the no-object class; RT-DETR: its
+sigmoid) is kept if that probability is >= ``c``'s threshold (:func:`export_thresholds`: by
+default chosen per class on val, :mod:`cogrnav.perception.slots`); its row holds the 256-d
+decoder output of that query (``outputs.last_hidden_state``), the probability, ``c`` and the
+query's box in pixels.
 """
 
 from __future__ import annotations
@@ -32,9 +34,17 @@ from torch import Tensor
 
 from cogrnav.offline.reader import RESNET
 from cogrnav.perception.ap import ImageDetections, mean_average_precision
-from cogrnav.perception.config import DetrTrainConfig, PerceptionConfig
+from cogrnav.perception.config import DEFAULT_SCORE_THRESHOLD, DetrTrainConfig, PerceptionConfig
 from cogrnav.perception.data import GtBoxes, SceneImages, to_tensor
 from cogrnav.perception.dense import dense_loss
+from cogrnav.perception.slots import (
+    SlotScores,
+    choose_thresholds,
+    slot_report,
+    stack_slots,
+    threshold_vector,
+    view_slots,
+)
 
 PROVENANCE_FILE = "provenance.json"
 
@@ -878,10 +888,11 @@ def export_rows(
     hidden: Tensor,
     width: int,
     height: int,
-    threshold: float,
+    threshold: float | np.ndarray,
     sigmoid: bool = False,
 ) -> dict[str, np.ndarray]:
-    """One image's 22cls rows: best query per class with probability >= ``threshold``.
+    """One image's 22cls rows: best query per class with probability >= ``threshold`` (one for
+    every class, or (C,) per class: :func:`export_thresholds`).
 
     logits (Q, C+1) softmax, or (Q, C) with ``sigmoid`` (:func:`uses_sigmoid`), boxes (Q, 4) cxcywh in [0,1], hidden (Q, 256) -> features (K,256) f16,
     scores (K,) f32, labels (K,) i64, bboxes (K,4) f32 xyxy pixels; rows in class order.
@@ -889,7 +900,8 @@ def export_rows(
     probs = class_probs(logits, sigmoid)  # (Q, C)
     best_q = probs.argmax(0)  # (C,)
     best_p = probs.gather(0, best_q[None]).squeeze(0)  # (C,)
-    keep = torch.nonzero(best_p >= threshold).flatten()
+    thr = torch.as_tensor(threshold, dtype=best_p.dtype, device=best_p.device)
+    keep = torch.nonzero(best_p >= thr).flatten()
     q = best_q[keep]
     return {
         "features": hidden[q].float().cpu().numpy().astype(np.float16),
@@ -935,8 +947,27 @@ def evaluate_detr(
 
     ``inputs``: what the detector reads (:func:`inputs_of` of its provenance); ``bf16``: autocast
     (where supported)."""
+    return evaluate_with_slots(
+        model, scene_dirs, categories, min_pixels, image_size, device, batch_size, inputs, bf16
+    )[0]
+
+
+def evaluate_with_slots(
+    model: Any,
+    scene_dirs: list[Path],
+    categories: list[str],
+    min_pixels: int,
+    image_size: int,
+    device: torch.device,
+    batch_size: int = 32,
+    inputs: str = "pixels",
+    bf16: bool = False,
+) -> tuple[dict[str, Any], SlotScores]:
+    """:func:`evaluate_detr`'s record and, from the same forward passes, the export's (view,
+    class) slots before any threshold (:mod:`cogrnav.perception.slots`)."""
     t0 = time.perf_counter()
     records: list[ImageDetections] = []
+    slot_rows: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
     sig = uses_sigmoid(model)
     for d in scene_dirs:
         with SceneImages(d) as s:
@@ -946,8 +977,11 @@ def evaluate_detr(
                     b, sc, lb = query_predictions(out.logits[j], out.pred_boxes[j], w, h, sig)
                     gt = s.boxes(k, categories, min_pixels)
                     records.append(ImageDetections(b, sc, lb, gt.boxes, gt.labels))
+                    best_p, best_b = _export_slots(out.logits[j], out.pred_boxes[j], w, h, sig)
+                    match, present = view_slots(best_p, best_b, gt.boxes, gt.labels)
+                    slot_rows.append((best_p, match, present))
     m, ap, n_gt = mean_average_precision(records, len(categories), 0.5)
-    return {
+    res = {
         "mAP@0.5": None if math.isnan(m) else round(m, 4),
         "AP@0.5": {
             c: (None if math.isnan(a) else round(float(a), 4))
@@ -958,6 +992,56 @@ def evaluate_detr(
         "views": len(records),
         "seconds": round(time.perf_counter() - t0, 2),
     }
+    return res, stack_slots(slot_rows)
+
+
+def _export_slots(
+    logits: Tensor, boxes: Tensor, width: int, height: int, sigmoid: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    """What :func:`export_rows` decides on, before its threshold: per class the best query's
+    probability (C,) and box (C, 4 xyxy px)."""
+    probs = class_probs(logits, sigmoid)  # (Q, C)
+    best_q = probs.argmax(0)
+    best_p = probs.gather(0, best_q[None]).squeeze(0)
+    xyxy = _cxcywh_to_xyxy_pixels(boxes[best_q], width, height)
+    return best_p.float().cpu().numpy(), xyxy.cpu().numpy()
+
+
+def export_thresholds(
+    provenance: dict[str, Any], categories: list[str], override: float | None = None
+) -> tuple[float | np.ndarray, str]:
+    """The export's thresholds for a saved detector and how they were set: ``override`` (one
+    threshold for every class: ``--score-threshold`` or a config's explicit
+    ``score_threshold``), else the per-class ones chosen on val (``thresholds`` in its
+    provenance, :func:`calibrate`), else the single one its training config named, else
+    :data:`DEFAULT_SCORE_THRESHOLD`."""
+    if override is not None:
+        return float(override), f"{override:g} for every class (set)"
+    rec = provenance.get("thresholds")
+    if isinstance(rec, dict) and rec.get("per_class"):
+        return threshold_vector(rec, categories), f"per-class, chosen on {rec.get('split', 'val')}"
+    t = (provenance.get("config") or {}).get("score_threshold")
+    if t is not None and "thresholds" not in provenance:
+        # A detector saved before thresholds were chosen recorded the old default here.
+        return float(t), f"{float(t):g} for every class (not chosen on val)"
+    return DEFAULT_SCORE_THRESHOLD, f"{DEFAULT_SCORE_THRESHOLD:g} for every class (none chosen)"
+
+
+def calibrate(
+    val: SlotScores,
+    categories: list[str],
+    test: SlotScores | None = None,
+    min_positives: int = 20,
+) -> dict[str, Any]:
+    """Choose the export thresholds on the val slots (:func:`slots.choose_thresholds`) and report
+    the slots' precision / recall / F1 they give on val and, for reading only, on ``test``."""
+    rec = choose_thresholds(val, categories, min_positives)
+    rec["split"] = "val"
+    vec = threshold_vector(rec, categories)
+    rec["val"] = slot_report(val, categories, vec)
+    if test is not None:
+        rec["test"] = slot_report(test, categories, vec)
+    return rec
 
 
 DETR_WEIGHTS = "weights/detr"
@@ -1001,6 +1085,15 @@ def train_or_reuse(
         if old.get("request") == request:
             if log is not None:
                 log(f"detr: reusing {wdir} (same training request)")
+            if (
+                "thresholds" not in old
+                and cfg.detr.score_threshold is None
+                and split_scenes(meta, "val", scene_names)
+            ):
+                # Saved before thresholds were chosen on val: choose them once, now.
+                if log is not None:
+                    log("detr: the saved detector has no export thresholds; choosing them on val")
+                return calibrate_saved(root, meta, scene_names, cfg.device, cfg.batch_size, log)
             return dict(old)
     device = resolve_device(cfg.device)
     categories = list(meta["categories"])
@@ -1017,16 +1110,87 @@ def train_or_reuse(
     )  # fmt: skip
     prov["request"] = request
     prov["eval"] = {}
-    for split in cfg.detr.eval_splits:
+    slots: dict[str, SlotScores] = {}
+    splits = list(cfg.detr.eval_splits) + ([] if "val" in cfg.detr.eval_splits else ["val"])
+    for split in splits:
         scenes = split_scenes(meta, split, scene_names)
         if not scenes:
             continue
-        res = evaluate_detr(
+        res, slots[split] = evaluate_with_slots(
             model, [root / s for s in scenes], categories, min_px, cfg.detr.image_size, device,
             cfg.batch_size, cfg.detr.inputs, bool(prov["train_bf16"]),
         )  # fmt: skip
-        prov["eval"][split] = res
-        if log is not None:
-            log(f"detr: {split} mAP@0.5 = {res['mAP@0.5']} on {res['views']} views")
+        if split in cfg.detr.eval_splits:
+            prov["eval"][split] = res
+            if log is not None:
+                log(f"detr: {split} mAP@0.5 = {res['mAP@0.5']} on {res['views']} views")
+    if cfg.detr.score_threshold is None:  # an explicit threshold is used as it is
+        _add_thresholds(prov, slots, categories, log)
     save_detr(model, wdir, prov)
+    return prov
+
+
+def _add_thresholds(
+    prov: dict[str, Any], slots: dict[str, SlotScores], categories: list[str], log: Any
+) -> None:
+    """``prov["thresholds"]`` from val slots (:func:`calibrate`); None, with a warning, when the
+    detector finds nothing there, and left out without a val split (the export then uses the
+    config's single threshold, and says so)."""
+    if "val" not in slots:
+        return
+    try:
+        prov["thresholds"] = calibrate(slots["val"], categories, slots.get("test"))
+    except ValueError as e:
+        prov["thresholds"] = None  # tried: a reused detector is not re-tried on every bake
+        if log is not None:
+            log(f"detr: export thresholds not chosen: {e}")
+        return
+    if log is not None:
+        rep = prov["thresholds"]["val"]
+        log(
+            f"detr: export thresholds chosen on val: slot F1 {rep['micro']['f1']}, "
+            f"{rep['written_per_view']} detections a view ({rep['present_per_view']} present)"
+        )
+
+
+def calibrate_saved(
+    root: Path,
+    meta: dict[str, Any],
+    scene_names: list[str] | None = None,
+    device: str = "cpu",
+    batch_size: int = 32,
+    log: Any = None,
+    weights: Path | None = None,
+) -> dict[str, Any]:
+    """Choose the export thresholds of the detector saved in ``weights`` (default
+    ``ROOT/weights/detr``) on the dataset's val views, report them on its test views, and write
+    them into its provenance (atomically). Returns the updated provenance."""
+    from cogrnav.offline.io import write_json_atomic
+    from cogrnav.perception.data import min_pixels_of, resolve_device, split_scenes
+
+    root = Path(root)
+    wdir = Path(weights) if weights is not None else root / DETR_WEIGHTS
+    dev = resolve_device(device)
+    model, prov = load_detr(wdir, dev)
+    categories = list(meta["categories"])
+    if list(prov.get("categories", categories)) != categories:
+        raise ValueError(
+            f"{wdir / PROVENANCE_FILE}: the detector's categories differ from "
+            f"{root / 'dataset.json'}'s; it was trained for another dataset"
+        )
+    slots: dict[str, SlotScores] = {}
+    for split in ("val", "test"):
+        scenes = split_scenes(meta, split, scene_names)
+        if not scenes:
+            continue
+        _, slots[split] = evaluate_with_slots(
+            model, [root / s for s in scenes], categories, min_pixels_of(meta),
+            int(prov["config"]["image_size"]), dev, batch_size, inputs_of(prov),
+            bool(prov.get("train_bf16", False)),
+        )  # fmt: skip
+    if "val" not in slots:
+        raise ValueError(f"{root / 'dataset.json'}: no val split to choose the thresholds on")
+    prov.pop("thresholds", None)
+    _add_thresholds(prov, slots, categories, log)  # None when the detector finds nothing
+    write_json_atomic(wdir / PROVENANCE_FILE, prov, indent=1)
     return prov

@@ -289,10 +289,15 @@ class DetectionStage(_CachedModels):
                 f"visibility_min_pixels ({min_pixels_of(meta)}), any distance; score 1.0",
                 "feature": "ResNet-18 layer3 (256 ch) of the 224x224 image, area-averaged in the box",
             }
-        from cogrnav.perception.detr import train_or_reuse
+        from cogrnav.perception.detr import export_thresholds, train_or_reuse
 
         prov = train_or_reuse(root, meta, scene_names, self.cfg, resnet.state_dict(), log=_log)
-        return {**base, **{k: v for k, v in prov.items() if k != "loss_curve"}}
+        _, how = export_thresholds(prov, list(meta["categories"]), self.cfg.detr.score_threshold)
+        return {
+            **base,
+            **{k: v for k, v in prov.items() if k != "loss_curve"},
+            "export_threshold": how,
+        }
 
     def _models(self, root: Path) -> dict[str, Any]:
         key = str(root)
@@ -303,9 +308,12 @@ class DetectionStage(_CachedModels):
                 entry["resnet"], rprov = load_resnet(root, device)
                 entry["resnet_sha256"] = str(rprov.get("weights_sha256", ""))
             else:
-                from cogrnav.perception.detr import inputs_of, load_detr
+                from cogrnav.perception.detr import export_thresholds, inputs_of, load_detr
 
                 entry["detr"], prov = load_detr(root / DETR_WEIGHTS, device)
+                entry["thresholds"], _ = export_thresholds(
+                    prov, list(prov["categories"]), self.cfg.detr.score_threshold
+                )
                 entry["image_size"] = int(prov["config"]["image_size"])
                 entry["inputs"] = inputs_of(prov)
                 entry["bf16"] = bool(prov.get("train_bf16", False))
@@ -394,8 +402,11 @@ def write_detections(
 ) -> dict[str, Any]:
     """Detect in every view of ``scene_dir`` and write its detection file atomically.
 
-    ``models`` holds ``resnet`` (oracle) or ``detr`` + ``image_size`` (DETR).
+    ``models`` holds ``resnet`` (oracle) or ``detr`` + ``image_size`` (DETR), and optionally
+    ``thresholds`` (a float or (C,), :func:`~cogrnav.perception.detr.export_thresholds`; default
+    ``cfg.detr.score_threshold``).
     """
+    from cogrnav.perception.config import DEFAULT_SCORE_THRESHOLD
     from cogrnav.perception.detr import export_rows, scene_outputs, uses_sigmoid
 
     t0 = time.perf_counter() if t0 is None else t0
@@ -425,6 +436,10 @@ def write_detections(
                 return
             w, h = s.image_size()
             sig = uses_sigmoid(models["detr"])
+            # Per-class thresholds chosen on val when the detector has them (export_thresholds).
+            thresholds = models.get("thresholds", cfg.detr.score_threshold)
+            if thresholds is None:
+                thresholds = DEFAULT_SCORE_THRESHOLD
             for keys, out in scene_outputs(
                 models["detr"], s, models.get("inputs", "pixels"), models["image_size"], device, bs,
                 bool(models.get("bf16", False)),
@@ -438,7 +453,7 @@ def write_detections(
                             out.last_hidden_state[j],
                             w,
                             h,
-                            cfg.detr.score_threshold,
+                            thresholds,
                             sig,
                         )
                         for j in range(len(keys))

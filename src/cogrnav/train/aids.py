@@ -43,8 +43,9 @@ def detector_of(data: Path | str) -> str:
 
 
 def detector_label(data: Path | str) -> str:
-    """:func:`detector_of`, and for a trained detector its family and held-out mAP, so a
-    footnote says how good the detections were: e.g. ``learned rt_detr (test mAP@0.5 0.215)``."""
+    """:func:`detector_of`, and for a trained detector its family, held-out mAP and export
+    threshold, so a footnote says how good the detections were and how many were kept: e.g.
+    ``learned rt_detr (test mAP@0.5 0.215; threshold per-class, chosen on val)``."""
     det = detector_of(data)
     if det != "detr":
         return det
@@ -56,7 +57,13 @@ def detector_label(data: Path | str) -> str:
     ev = st.get("eval") or {}
     m = (ev.get("test") or ev.get("val") or {}).get("mAP@0.5")
     split = "test" if ev.get("test") else "val"
-    return f"learned {arch}" + (f" ({split} mAP@0.5 {m})" if m is not None else "")
+    how = st.get("export_threshold")
+    if how is None and st.get("score_threshold") is not None:
+        how = f"{st['score_threshold']:g}"  # exported before the thresholds were recorded
+    notes = ([f"{split} mAP@0.5 {m}"] if m is not None else []) + (
+        [f"threshold {how}"] if how else []
+    )
+    return f"learned {arch}" + (f" ({'; '.join(notes)})" if notes else "")
 
 
 def prior_aid(provenance: Mapping[str, Any] | None) -> str:
@@ -172,6 +179,8 @@ def aids_footnote(aids: Sequence[Mapping[str, Any]]) -> str:
             else:
                 t = _text(key, a[key], a)
             vals[t] = vals.get(t, 0) + 1
+        if not vals:
+            continue  # e.g. no run of these had a PR teacher
         if len(vals) == 1:
             parts.append(next(iter(vals)))
         else:

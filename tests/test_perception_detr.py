@@ -349,3 +349,16 @@ def test_export_uses_the_thresholds_chosen_on_val(
     assert np.allclose(DetectionStage(cfg)._models(root)["thresholds"], vec)
     cfg.detr.score_threshold = 0.5  # an explicit one wins
     assert DetectionStage(cfg)._models(root)["thresholds"] == 0.5
+    # so does the robot runtime's dataset detector, which keeps the export's thresholds
+    from cogrnav.deploy.detectors import make_detector
+    from cogrnav.offline.reader import OfflineDataset
+
+    det = make_detector("dataset", OfflineDataset(root), None, torch.device("cpu"))
+    assert np.allclose(det.threshold, vec) and det.info["thresholds"] == "per-class, chosen on val"
+    rgb = np.zeros((64, 64, 3), np.uint8)
+    rows = det.detect(rgb, torch.zeros(256, 4, 4), np.zeros((512, 7, 7), np.float16), None)
+    assert (rows["scores"] >= vec[rows["labels"]].astype(np.float32)).all()
+    assert (
+        make_detector("dataset", OfflineDataset(root), None, torch.device("cpu"), 0.2).threshold
+        == 0.2
+    )

@@ -121,13 +121,11 @@ class Train:
 
 
 @dataclass
-class Eval:
-    """mAP@0.5 per category of a saved detector on one split."""
+class _SavedDetector:
+    """What every verb that runs a saved detector over a dataset takes."""
 
     data: Path
     """Dataset root."""
-    split: str = "test"
-    """Split to evaluate (dataset.json splits)."""
     weights: Path | None = None
     """Detector folder; default ROOT/weights/detr."""
     device: Literal["auto", "cpu", "cuda"] = "cpu"
@@ -136,6 +134,19 @@ class Eval:
     """torch intra-op threads (0 = torch default)."""
     batch_size: int = 32
     """Views per forward pass."""
+
+    def validate(self) -> None:
+        """Range-check the numeric flags (:class:`~cogrnav.errors.UsageError` naming the flag)."""
+        check_range("--batch-size", self.batch_size, none_ok=False)
+        check_range("--threads", self.threads, low=0)
+
+
+@dataclass
+class Eval(_SavedDetector):
+    """mAP@0.5 per category of a saved detector on one split."""
+
+    split: str = "test"
+    """Split to evaluate (dataset.json splits)."""
     out: Path | None = None
     """Also write the result as JSON here."""
     progress: bool = True
@@ -143,58 +154,28 @@ class Eval:
     quiet: bool = False
     """Print only the results, warnings and errors."""
 
-    def validate(self) -> None:
-        """Range-check the numeric flags (:class:`~cogrnav.errors.UsageError` naming the flag)."""
-        check_range("--batch-size", self.batch_size, none_ok=False)
-        check_range("--threads", self.threads, low=0)
-
 
 @dataclass
-class Calibrate:
+class Calibrate(_SavedDetector):
     """Choose a saved detector's per-class export thresholds on the val split (slot F1) and
     write them into its provenance; also report them on test (never used to choose)."""
 
-    data: Path
-    """Dataset root."""
-    weights: Path | None = None
-    """Detector folder; default ROOT/weights/detr."""
-    device: Literal["auto", "cpu", "cuda"] = "cpu"
-    """Where to run."""
-    threads: int = 0
-    """torch intra-op threads (0 = torch default)."""
-    batch_size: int = 32
-    """Views per forward pass."""
     progress: bool = True
     """Accepted like every long verb's ``--no-progress`` (this subcommand shows no bar)."""
     quiet: bool = False
     """Print only the results, warnings and errors."""
 
-    def validate(self) -> None:
-        """Range-check the numeric flags (:class:`~cogrnav.errors.UsageError` naming the flag)."""
-        check_range("--batch-size", self.batch_size, none_ok=False)
-        check_range("--threads", self.threads, low=0)
-
 
 @dataclass
-class Export:
+class Export(_SavedDetector):
     """Write detr_features_22cls.hdf5 for the dataset's scenes with a saved detector."""
 
-    data: Path
-    """Dataset root."""
     scenes: list[str] | None = None
     """Only these scenes; default every scene in dataset.json."""
-    weights: Path | None = None
-    """Detector folder; default ROOT/weights/detr."""
     score_threshold: float | None = None
     """Keep a class's best query if its probability is >= this, for every class; default the
     per-class thresholds chosen on val (`cogrnav detector calibrate`), or, for a detector without
     them, the trained config's single threshold."""
-    device: Literal["auto", "cpu", "cuda"] = "cpu"
-    """Where to run."""
-    threads: int = 0
-    """torch intra-op threads (0 = torch default)."""
-    batch_size: int = 32
-    """Views per forward pass."""
     progress: bool = True
     """Per-scene progress bars (stderr); ``--no-progress`` hides them."""
     quiet: bool = False
@@ -202,8 +183,7 @@ class Export:
 
     def validate(self) -> None:
         """Range-check the numeric flags (:class:`~cogrnav.errors.UsageError` naming the flag)."""
-        check_range("--batch-size", self.batch_size, none_ok=False)
-        check_range("--threads", self.threads, low=0)
+        super().validate()
         t = self.score_threshold
         if t is not None and not 0.0 <= t <= 1.0:
             raise UsageError(f"--score-threshold must be in [0, 1], got {t!r}")

@@ -932,26 +932,6 @@ def query_predictions(
     return xyxy.cpu().numpy(), scores.cpu().numpy(), labels.cpu().numpy()
 
 
-def evaluate_detr(
-    model: Any,
-    scene_dirs: list[Path],
-    categories: list[str],
-    min_pixels: int,
-    image_size: int,
-    device: torch.device,
-    batch_size: int = 32,
-    inputs: str = "pixels",
-    bf16: bool = False,
-) -> dict[str, Any]:
-    """mAP@0.5 (per category and mean over categories with gt) on every view of ``scene_dirs``.
-
-    ``inputs``: what the detector reads (:func:`inputs_of` of its provenance); ``bf16``: autocast
-    (where supported)."""
-    return evaluate_with_slots(
-        model, scene_dirs, categories, min_pixels, image_size, device, batch_size, inputs, bf16
-    )[0]
-
-
 def evaluate_with_slots(
     model: Any,
     scene_dirs: list[Path],
@@ -963,8 +943,12 @@ def evaluate_with_slots(
     inputs: str = "pixels",
     bf16: bool = False,
 ) -> tuple[dict[str, Any], SlotScores]:
-    """:func:`evaluate_detr`'s record and, from the same forward passes, the export's (view,
-    class) slots before any threshold (:mod:`cogrnav.perception.slots`)."""
+    """mAP@0.5 (per category and mean over categories with gt) on every view of ``scene_dirs``
+    and, from the same forward passes, the export's (view, class) slots before any threshold
+    (:mod:`cogrnav.perception.slots`).
+
+    ``inputs``: what the detector reads (:func:`inputs_of` of its provenance); ``bf16``: autocast
+    (where supported)."""
     t0 = time.perf_counter()
     records: list[ImageDetections] = []
     slot_rows: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []

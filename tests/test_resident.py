@@ -194,6 +194,41 @@ def test_cached_store_reused_and_bounded(root: Path) -> None:
     assert cached_store(idx, "bfloat16") is not a
 
 
+def test_training_store_is_reused_until_a_feature_file_changes(
+    root: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Runs trained one after another on one split read its features once; a re-baked scene
+    (its file's mtime moves) is read again; a RAM store without enough headroom is not kept."""
+    import os
+    import shutil
+
+    from cogrnav.envs import features
+    from cogrnav.offline.reader import RESNET
+
+    clear_cache()
+    data = tmp_path / "d"
+    shutil.copytree(root, data)
+    _, idx = _pair(data, 2)
+    a = features.training_store(idx)
+    assert features.training_store(idx) is a
+    assert features.training_store(idx, "bfloat16") is not a  # one split kept: a is dropped
+    assert features.training_store(idx) is not a
+    p = idx.arrays[0].scene.path / RESNET
+    st = p.stat()
+    os.utime(p, ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))
+    b = features.training_store(idx)
+    assert b is not a and features.training_store(idx) is b
+    c = cached_store(idx)
+    assert cached_store(idx) is c
+    os.utime(p, ns=(st.st_atime_ns, st.st_mtime_ns + 2 * 10**9))
+    assert cached_store(idx) is not c  # the evaluation cache is keyed the same way
+    monkeypatch.setattr(features, "TRAIN_CACHE_HEADROOM", 10**15)
+    clear_cache()
+    d = features.training_store(idx)
+    assert features.training_store(idx) is not d
+    clear_cache()
+
+
 def test_amp_resolution() -> None:
     assert resolve_amp("off", "cpu") is None
     assert resolve_amp("bf16", "cpu") == torch.bfloat16

@@ -150,7 +150,7 @@ def test_parallel_perception_redoes_scenes_in_worker_processes(
     assert [getattr(s, "parallel", None) for s in stages[1:]] == [True, True]
     root = tmp_path / "data"
     shutil.copytree(smoke_root, root)
-    redo = ["FloorPlan1", "FloorPlan426"]
+    redo = ["FloorPlan421", "FloorPlan426"]  # the two smallest scenes (1,072 and 1,120 views)
     before = {}
     for s in redo:
         with h5py.File(root / s / "resnet18_featuremap.hdf5") as f:

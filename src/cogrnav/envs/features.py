@@ -401,21 +401,40 @@ class _locked:
 
 _CACHE: dict[tuple[Any, ...], FeatureStore] = {}
 _CACHE_SIZE = 2  # e.g. the val and the test split while checkpoints are scored
+_TRAIN_CACHE: dict[tuple[Any, ...], FeatureStore] = {}  # at most one: the last training split
+TRAIN_CACHE_HEADROOM = 3
+"""A training split's RAM store is kept for the next run only while the memory still available
+is at least this many times its size (a memory-mapped store is always kept: it costs no RAM)."""
+
+
+def _store_key(env: Any, dtype: str, device: Any) -> tuple[Any, ...]:
+    """What a store's content depends on: the scenes, in order, their feature files (size and
+    mtime, so a re-baked scene is read again), the detection threshold, dtype and device."""
+    stamps: list[tuple[int, int] | None] = []
+    for a in env.arrays:
+        for fname in (RESNET, DETR):
+            try:
+                st = (a.scene.path / fname).stat()
+                stamps.append((st.st_size, st.st_mtime_ns))
+            except OSError:
+                stamps.append(None)
+    return (
+        str(Path(env.dataset.root).resolve()),
+        tuple(env.scene_names),
+        tuple(stamps),
+        float(env.config.detection_min_score),
+        dtype,
+        str(torch.device(device)),
+    )
 
 
 def cached_store(env: Any, dtype: StoreDtype = "float16", device: Any = "cpu") -> FeatureStore:
     """:meth:`FeatureStore.for_env`, reused across calls for the same scenes (checkpoint
     selection scores many checkpoints on one split: the features are read once).
 
-    Keyed by dataset root, scene list, detection threshold, dtype and device; at most
-    ``_CACHE_SIZE`` stores are kept (least recently used dropped)."""
-    key = (
-        str(Path(env.dataset.root).resolve()),
-        tuple(env.scene_names),
-        float(env.config.detection_min_score),
-        dtype,
-        str(torch.device(device)),
-    )
+    Keyed by :func:`_store_key`; at most ``_CACHE_SIZE`` stores are kept (least recently used
+    dropped)."""
+    key = _store_key(env, dtype, device)
     store = _CACHE.pop(key, None)
     if store is None:
         store = FeatureStore.for_env(env, dtype=dtype, device=device)
@@ -425,6 +444,31 @@ def cached_store(env: Any, dtype: StoreDtype = "float16", device: Any = "cpu") -
     return store
 
 
+def training_store(
+    env: Any, dtype: StoreDtype = "float16", device: Any = "cpu", progress: bool = False
+) -> FeatureStore:
+    """The training split's store, reused by the next training run of this process on the same
+    scenes (``cogrnav run`` / ``study`` train every row and seed on one split, one after another:
+    without this each run reads the split's files again, a few seconds per 1,000 views from
+    HDF5). Training only reads the store, so sharing it cannot change a run.
+
+    One split is kept, and only a CPU store: memory-mapped, or in RAM when the memory still
+    available is at least ``TRAIN_CACHE_HEADROOM`` times its size (a 120-room RAM store is not
+    kept on a 23 GB machine; the quick one is)."""
+    key = _store_key(env, dtype, device)
+    store = _TRAIN_CACHE.get(key)
+    if store is not None:
+        return store
+    _TRAIN_CACHE.clear()  # drop the previous split before reading the next
+    store = FeatureStore.for_env(env, dtype=dtype, device=device, progress=progress)
+    if store.device.type == "cpu" and (
+        store.memmaps or store.nbytes * TRAIN_CACHE_HEADROOM <= available_memory()
+    ):
+        _TRAIN_CACHE[key] = store
+    return store
+
+
 def clear_cache() -> None:
     """Drop every cached store (frees their memory)."""
     _CACHE.clear()
+    _TRAIN_CACHE.clear()

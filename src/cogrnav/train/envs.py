@@ -52,10 +52,11 @@ def make_vector_env(
 
 
 def feature_store(env: Any, device: Any, dtype: str = "float16", progress: bool = False) -> Any:
-    """The resident :class:`~cogrnav.envs.features.FeatureStore` of a batched env's scenes."""
-    from cogrnav.envs.features import FeatureStore
+    """The resident :class:`~cogrnav.envs.features.FeatureStore` of a batched env's scenes
+    (reused across this process's training runs on the same split: ``training_store``)."""
+    from cogrnav.envs.features import training_store
 
-    return FeatureStore.for_env(env, dtype=dtype, device=device, progress=progress)  # type: ignore[arg-type]
+    return training_store(env, dtype=dtype, device=device, progress=progress)  # type: ignore[arg-type]
 
 
 def make_single_env(dataset: OfflineDataset, cfg: TrainConfig) -> Any:

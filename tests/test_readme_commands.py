@@ -104,7 +104,7 @@ def learned_detection_commands() -> list[str]:
     return [shlex.join(w) for raw in block.splitlines() if (w := shlex.split(raw, comments=True))]
 
 
-@pytest.mark.slow  # about 4 min on 2 cores: run by `pytest -m slow`, which `.ci/run` also runs
+@pytest.mark.slow  # the longest test: `pytest -m slow` runs it, and `.ci/run` runs that too
 def test_readme_learned_detection_commands_run(
     smoke_root: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

@@ -83,6 +83,8 @@ def _edit_meta(root: Path, **fields: Any) -> None:
         ("--threads", "0"),
         ("--eval-episodes", "0"),
         ("--keep-checkpoints", "-1"),
+        ("--variant", "foo"),
+        ("--teacher-variant", "cogr_tdv"),
     ],
 )
 def test_train_rejects_out_of_range_counts(
@@ -359,6 +361,18 @@ def test_show_on_a_missing_dataset(tmp_path: Path, capsys: pytest.CaptureFixture
     rc = main(["show", "--data", str(tmp_path / "nope"), "--scene", "FloorPlan1",
                "--out", str(tmp_path / "f")])  # fmt: skip
     assert rc == 1 and "not a folder" in _err(capsys)
+
+
+def test_run_and_study_on_a_missing_dataset_fail_before_the_prior(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # a typo in --data used to build (and write) an AI2-Thor prior, then fail at "3/4 train"
+    for verb in (["run", "--preset", "smoke"], ["study", "core"]):
+        out = tmp_path / verb[0]
+        rc = main([*verb, "--data", str(tmp_path / "nope"), "--out", str(out), "--no-progress"])
+        err = _err(capsys)
+        assert rc == 1 and "--data" in err and "nope" in err and "cogrnav bake" in err, err
+        assert not (out / "priors").exists()
 
 
 def test_bake_unknown_scene_is_a_usage_error(

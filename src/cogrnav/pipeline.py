@@ -530,6 +530,15 @@ def run(cfg: RunConfig) -> Path:
         )
     else:
         data = cfg.data
+        if not Path(data).is_dir():
+            # before the prior is built: a typo in --data used to build an AI2-Thor prior first
+            # and fail only at the training step
+            from cogrnav.errors import DataError
+
+            raise DataError(
+                f"--data {data}: no such folder; bake the dataset there first "
+                f"(`cogrnav bake --preset PRESET --out {data}`, see `cogrnav bake --help`)"
+            )
     family = run_family(cfg, data)
     _say("2/4 commonsense prior")
     priors: dict[str, Path] = {}

@@ -276,6 +276,13 @@ class TrainConfig:
         """Raise :class:`~cogrnav.errors.UsageError` (a ValueError) naming the field and the fix."""
         if str(self.data) in ("", "."):
             raise UsageError("TrainConfig.data: pass --data DIR, the offline dataset root")
+        for name in ("variant", "teacher_variant"):
+            v = getattr(self, name)
+            if v not in _model_variants():  # before the run folder is made or announced
+                raise UsageError(
+                    f"TrainConfig.{name}={v!r} is not a model variant; pass "
+                    f"--{name.replace('_', '-')} with one of {', '.join(_model_variants())}"
+                )
         if self.trainer not in ("batched", "a3c"):
             raise UsageError(f"TrainConfig.trainer={self.trainer!r}: use 'batched' or 'a3c'")
         if self.trainer == "a3c" and self.lr_schedule != "constant":

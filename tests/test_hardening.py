@@ -363,6 +363,20 @@ def test_show_on_a_missing_dataset(tmp_path: Path, capsys: pytest.CaptureFixture
     assert rc == 1 and "not a folder" in _err(capsys)
 
 
+def test_show_on_a_scene_the_dataset_does_not_have(
+    small: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from cogrnav.offline.reader import OfflineDataset
+
+    real = OfflineDataset(small).scenes[0]
+    typo = real[:-1] + ("9" if real[-1] != "9" else "8")
+    rc = main(["show", "--data", str(small), "--scene", typo, "--out", str(tmp_path / "f")])
+    err = _err(capsys)
+    # a scene the dataset never listed: not the "re-run the bake" hint, which cannot help
+    assert rc == 1 and "not a scene of the dataset" in err and real in err, err
+    assert "cogrnav bake" not in err
+
+
 def test_run_and_study_on_a_missing_dataset_fail_before_the_prior(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -10,6 +10,7 @@ Viewpoints of a scene are indexed 0..V-1 in sorted key order; all arrays below u
 
 from __future__ import annotations
 
+import difflib
 import json
 import re
 from collections import OrderedDict
@@ -761,6 +762,18 @@ class OfflineDataset:
                 f"'..' or absolute paths)",
             )
         path = self.root / name
+        known = self.scenes
+        if not path.is_dir() and known and name not in known:
+            # a typo: re-baking a name the dataset never had would not help
+            near = difflib.get_close_matches(name, known, n=3)
+            raise DatasetError(
+                name,
+                "",
+                "",
+                f"not a scene of the dataset {self.root} ({len(known)} scenes in "
+                f"{DATASET_JSON}: {', '.join(known[:4])}{', ...' if len(known) > 4 else ''})"
+                + (f"; did you mean {' or '.join(near)}?" if near else ""),
+            )
         if not path.is_dir():
             raise DatasetError(
                 name,

@@ -363,6 +363,22 @@ def test_show_on_a_missing_dataset(tmp_path: Path, capsys: pytest.CaptureFixture
     assert rc == 1 and "not a folder" in _err(capsys)
 
 
+def test_validate_takes_data_like_the_other_verbs(
+    small: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    scene = default_scenes()[0].name
+    for argv in (
+        [str(small)],
+        ["--data", str(small)],
+        ["--scenes", scene, "--data", str(small)],  # the tuple option must not swallow it
+        [f"--data={small}", "--images", "none"],
+    ):
+        assert main(["validate", *argv]) == 0, argv
+        assert "scenes checked: OK" in _err(capsys)
+    assert main(["validate", "--data", str(small / "nope")]) == 1
+    assert "not a folder" in _err(capsys)
+
+
 def test_show_on_a_scene_the_dataset_does_not_have(
     small: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -719,7 +719,7 @@ class ValidateConfig:
     """Check an offline dataset, naming every broken scene, file and key."""
 
     root: Annotated[Path, tyro.conf.Positional]
-    """dataset root (the folder with dataset.json)"""
+    """dataset root (the folder with dataset.json); ``--data ROOT`` works too"""
     scenes: tuple[str, ...] = ()
     """only these scenes (default: every scene of every split)"""
     require: tuple[str, ...] = ("world",)
@@ -770,8 +770,22 @@ def print_report(report: Report, max_errors: int = 50) -> None:
     con.print(f"{len(report.scenes)} scenes checked: {verdict}")
 
 
+def _data_as_root(argv: list[str]) -> list[str]:
+    """``--data DIR`` (the other verbs' spelling) as the positional root, placed first so that
+    a tuple option such as ``--scenes A B`` cannot take it."""
+    for i, a in enumerate(argv):
+        if a == "--data" and i + 1 < len(argv):
+            return [argv[i + 1], *argv[:i], *argv[i + 2 :]]
+        if a.startswith("--data="):
+            return [a.split("=", 1)[1], *argv[:i], *argv[i + 1 :]]
+    return argv
+
+
 def main(argv: list[str] | None = None) -> int:
-    cfg = tyro.cli(ValidateConfig, args=argv)
+    import sys
+
+    argv = _data_as_root(list(sys.argv[1:] if argv is None else argv))
+    cfg = tyro.cli(ValidateConfig, args=argv, prog="cogrnav validate")
     report = validate(cfg.root, cfg.scenes or None, cfg.require, cfg.images, raise_on_error=False)
     print_report(report, cfg.max_errors)
     return 0 if report.ok else 1

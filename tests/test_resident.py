@@ -105,6 +105,37 @@ def test_mmap_pack_is_reused(root: Path, tmp_path: Path) -> None:
         assert torch.equal(t, s2.gather(v)[k]), k
 
 
+def _vm_flags(path: Path) -> set[str]:
+    """The VmFlags of this process's mapping of ``path`` (Linux ``/proc/self/smaps``)."""
+    cur, flags = None, set()
+    for line in Path("/proc/self/smaps").read_text().splitlines():
+        if line.split()[-1:] and "-" in line.split()[0] and not line.endswith(":"):
+            cur = line.split()[-1] if len(line.split()) >= 6 else None
+        elif line.startswith("VmFlags:") and cur == str(path):
+            flags |= set(line.split()[1:])
+    return flags
+
+
+@pytest.mark.skipif(not Path("/proc/self/smaps").exists(), reason="needs Linux /proc smaps")
+def test_memory_mapped_store_gathers_without_readahead(root: Path, tmp_path: Path) -> None:
+    # A pack larger than the RAM used to read ~1.5 MB of disk per 62-KB view gathered (the
+    # kernel's readahead on every fault); the maps are now MADV_RANDOM ("rr") and each gather
+    # asks for its rows' pages (MADV_WILLNEED). The bytes gathered must not change.
+    _, idx = _pair(root, 2)
+    mm = FeatureStore(idx.arrays, mmap_dir=tmp_path)
+    assert mm.memmaps and mm.pack_dir is not None
+    assert "rr" in _vm_flags((mm.pack_dir / "visual.npy").resolve())
+    ram = FeatureStore(idx.arrays)
+    n = mm.num_views
+    for v in (torch.tensor([n - 1, 0, n - 1]), torch.arange(n).flip(0)):  # last row, repeats
+        got, want = mm.gather(v), ram.gather(v)
+        for k in want:
+            assert torch.equal(got[k], want[k]), k
+    # a RAM store filled from the pack keeps the default paging for its one sequential read
+    filled = FeatureStore(idx.arrays, mmap_dir=tmp_path, ram_from_pack=True)
+    assert filled.tensors and not filled.memmaps
+
+
 @pytest.mark.parametrize("dtype", ["float16", "bfloat16"])
 def test_ram_store_from_pack_equals_scene_files(root: Path, tmp_path: Path, dtype: str) -> None:
     """for_env(pack=True): RAM tensors filled from the pack (built once, then reused), equal to

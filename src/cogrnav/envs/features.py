@@ -111,7 +111,10 @@ class FeatureStore:
         if self.mmap_dir is not None:
             self._build_mmap(arrays, self.mmap_dir, progress)
             if ram_from_pack:
-                self._load_pack()
+                self._load_pack()  # one sequential read: the kernel's readahead is wanted here
+            else:
+                for m in self.memmaps.values():  # gathers are random: see _prefetch_rows
+                    _advise(m, "MADV_RANDOM")
         else:
             self._build_ram(arrays, progress)
 
@@ -329,6 +332,8 @@ class FeatureStore:
         out_dtype = dtype or torch.float32
         if self.memmaps:
             rows = view.detach().cpu().numpy()
+            for m in self.memmaps.values():
+                _prefetch_rows(m, rows)
             raw = {k: m[rows] for k, m in self.memmaps.items()}  # one fancy read per field
             out: dict[str, Tensor] = {}
             for k, v in raw.items():
@@ -358,6 +363,45 @@ class FeatureStore:
         out = self.gather(small["view"], dtype)
         out.update({k: small[k] for k in ("target", "target_category", "prev_action")})
         return out
+
+
+def _advise(m: np.ndarray, advice: str, start: int = 0, length: int = 0) -> bool:
+    """``madvise`` on a numpy memmap's mapping where the platform has it (Linux, macOS); a no-op
+    elsewhere. Only the kernel's paging changes, never the bytes read."""
+    import mmap
+
+    mm = getattr(m, "_mmap", None)
+    flag = getattr(mmap, advice, None)
+    if mm is None or flag is None or not hasattr(mm, "madvise"):
+        return False
+    try:
+        mm.madvise(flag, start, length) if length else mm.madvise(flag)
+    except (OSError, ValueError):
+        return False
+    return True
+
+
+def _prefetch_rows(m: np.ndarray, rows: np.ndarray) -> None:
+    """Ask the kernel for exactly these rows' pages (``MADV_WILLNEED``) before they are read.
+
+    Why: the maps are ``MADV_RANDOM`` (a page fault reads no more than the faulting page; with
+    the default, a fault read ``read_ahead_kb`` around it, 8 MB on some VMs: ~1.5 MB of disk read
+    for every 62-KB view gathered from a pack larger than the RAM). Without readahead a cold
+    view would be read page by page, one synchronous fault at a time; this issues the batch's
+    reads together. ``python benchmarks/bench_mmap_gather.py`` measures the three ways.
+    """
+    import mmap
+
+    if getattr(m, "_mmap", None) is None or not hasattr(mmap, "MADV_WILLNEED"):
+        return
+    row = int(m.strides[0])
+    base = int(getattr(m, "offset", 0)) % mmap.ALLOCATIONGRANULARITY  # the array's start in the map
+    page = mmap.PAGESIZE
+    for r in np.unique(rows):
+        lo = base + int(r) * row
+        start = lo - lo % page
+        if not _advise(m, "MADV_WILLNEED", start, lo + row - start):
+            return
 
 
 # RAM stores at least this large are filled from a pack (see FeatureStore.for_env): ~5k views.

@@ -447,6 +447,28 @@ def test_eval_device_auto(
     assert len((tmp_path / "e.jsonl").read_text().splitlines()) == 2
 
 
+def test_eval_refuses_a_checkpoint_of_another_family(
+    data: tuple[Path, Path], trained: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # An AI2-Thor checkpoint on RoboThor-like apartments used to run and score: its targets,
+    # prior rows and detection slots are indexed by position, so it looked for other objects.
+    other = tmp_path / "other"
+    shutil.copytree(data[0], other, ignore=shutil.ignore_patterns(".resident"))
+    _edit_meta(other, family="robothor")
+    rc = main(["eval", "--agent", "checkpoint", "--checkpoint", str(trained), "--data",
+               str(other), "--split", "val", "--max-episodes", "2", "--no-progress",
+               "--episodes-out", str(tmp_path / "e.jsonl")])  # fmt: skip
+    err = _err(capsys)
+    assert rc == 1 and "'ithor' family" in err and "'robothor'" in err, err
+    assert not (tmp_path / "e.jsonl").exists()
+    _edit_meta(other, family="ithor", targets=list(OfflineDataset(data[0]).family.targets)[:-1])
+    rc = main(["eval", "--agent", "checkpoint", "--checkpoint", str(trained), "--data",
+               str(other), "--split", "val", "--max-episodes", "2", "--no-progress"])  # fmt: skip
+    err = _err(capsys)
+    n = len(OfflineDataset(data[0]).family.targets)
+    assert rc == 1 and f"{n} targets" in err and f"with {n - 1} / " in err, err
+
+
 def test_resolve_device_is_one_helper() -> None:
     from cogrnav.device import resolve_device
     from cogrnav.perception.data import resolve_device as perception_resolve

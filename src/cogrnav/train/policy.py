@@ -140,6 +140,8 @@ class Policy:
 
     def bind(self, env: Any) -> None:
         """Attach to a batched env; in ``indices`` mode gather its scenes' resident features."""
+        ds = getattr(env, "dataset", None)
+        check_family(self.info, getattr(env, "family", None), getattr(ds, "root", None))
         self.hidden = None
         self.store = None
         self.env = env
@@ -311,6 +313,28 @@ class _PairCache:
     def rows(self, idx: Tensor) -> Tensor:
         assert self.buf is not None
         return self.buf.index_select(0, idx)
+
+
+def check_family(info: Mapping[str, Any], family: Any, data: Any = None) -> None:
+    """Refuse to run a checkpoint on scenes of another family (or another target / category
+    list): its target embeddings, prior rows and detection slots are indexed by position, so an
+    AI2-Thor agent on RoboThor-like apartments would silently look for the wrong objects."""
+    from cogrnav.errors import DataError
+
+    build = info.get("model_build") or {}
+    if family is None or "num_targets" not in build:
+        return
+    trained = build.get("family")
+    counts = (int(build["num_targets"]), int(build.get("num_categories", -1)))
+    here = (len(family.targets), len(family.categories))
+    if (trained is not None and trained != family.name) or counts != here:
+        where = f" ({data})" if data is not None else ""
+        raise DataError(
+            f"checkpoint {info.get('path', '?')} was trained on the {trained!r} family with "
+            f"{counts[0]} targets / {counts[1]} categories, but this dataset{where} is "
+            f"{family.name!r} with {here[0]} / {here[1]}; evaluate it on a dataset of its own "
+            f"family (the --data it was trained on, or one baked with the same --family)"
+        )
 
 
 def load_policy(path: Path | str, device: str | torch.device = "cpu") -> Policy:

@@ -392,16 +392,19 @@ def _prefetch_rows(m: np.ndarray, rows: np.ndarray) -> None:
     """
     import mmap
 
-    if getattr(m, "_mmap", None) is None or not hasattr(mmap, "MADV_WILLNEED"):
+    mm = getattr(m, "_mmap", None)
+    if mm is None or not hasattr(mmap, "MADV_WILLNEED") or not hasattr(mm, "madvise"):
         return
     row = int(m.strides[0])
     base = int(getattr(m, "offset", 0)) % mmap.ALLOCATIONGRANULARITY  # the array's start in the map
     page = mmap.PAGESIZE
-    for r in np.unique(rows):
-        lo = base + int(r) * row
-        start = lo - lo % page
-        if not _advise(m, "MADV_WILLNEED", start, lo + row - start):
-            return
+    try:  # one syscall a row on the gather's hot path: no per-row lookups
+        for r in np.unique(rows).tolist():
+            lo = base + r * row
+            start = lo - lo % page
+            mm.madvise(mmap.MADV_WILLNEED, start, lo + row - start)
+    except (OSError, ValueError):
+        return
 
 
 # RAM stores at least this large are filled from a pack (see FeatureStore.for_env): ~5k views.

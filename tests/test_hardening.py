@@ -605,3 +605,52 @@ def test_bake_room_scale_is_recorded_and_checked(
     rc = main(["bake", "--out", str(tmp_path / "r"), "--family", "robothor", "--room-scale", "2",
                "--no-perception", "--no-progress"])  # fmt: skip
     assert rc == 2 and "AI2-Thor-like rooms only" in _err(capsys)
+
+
+# -- a full disk -----------------------------------------------------------------------------
+def test_bake_refuses_a_perception_stage_the_disk_cannot_hold(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The ResNet-18 stage would fail with ENOSPC an hour into a large bake: it is refused up
+    front from the world stage's view counts, before the backbone is even pretrained."""
+    import cogrnav.sources.bake as bake_mod
+
+    out = tmp_path / "d"
+    base = ["bake", "--preset", "smoke", "--scenes", "FloorPlan1", "--image-size", "32",
+            "--no-episodes", "--workers", "1", "--no-progress", "--out", str(out)]  # fmt: skip
+    assert main([*base, "--no-perception"]) == 0
+    capsys.readouterr()
+    views = json.loads((out / "FloorPlan1" / ".stages" / "world.done").read_text())["views"]
+    monkeypatch.setattr(bake_mod, "disk_free", lambda _p: views * 50_000)  # just short
+    assert main(base) == 1
+    err = _err(capsys)
+    assert "resnet18 stage" in err and "GB free" in err and "--scenes" in err, err
+    assert f"{views:,} views" in err and "Traceback" not in err
+    assert not (out / "weights").exists() and not (out / "FloorPlan1" / RESNET).exists()
+
+
+def test_a_full_disk_gets_the_fix_not_only_the_errno(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """/dev/full fails every write with ENOSPC: the real errors of Python and of HDF5 (whose
+    text only quotes the errno) both name the fix and how to resume."""
+    from cogrnav.cli import _run_verb
+    from cogrnav.errors import disk_full
+
+    def write_text(_rest: list[str]) -> int:
+        with open("/dev/full", "w") as f:
+            f.write("x" * 65536)
+        return 0
+
+    def write_hdf5(_rest: list[str]) -> int:
+        with h5py.File("/dev/full", "w") as f:
+            f.create_dataset("x", data=np.zeros(100_000))
+        return 0
+
+    for fn in (write_text, write_hdf5):
+        assert _run_verb("bake", fn, []) == 1
+        err = _err(capsys)
+        assert "No space left on device" in err and "The disk is full" in err, err
+        assert "GB free" in err and "--resume" in err and "Traceback" not in err
+    assert not disk_full(OSError(2, "No such file or directory", "x"))
+    assert not disk_full(ValueError("No space left on device"))

@@ -57,11 +57,36 @@ def check_out_dir(out: Path, force: bool, is_ours: bool, flag: str = "--out") ->
     )
 
 
+def disk_full(e: BaseException) -> bool:
+    """Whether ``e`` says the disk is full: errno ENOSPC, or HDF5's text for it (h5py raises a
+    plain OSError whose message quotes the C library's ``errno = 28``)."""
+    import errno
+
+    if isinstance(e, OSError) and e.errno == errno.ENOSPC:
+        return True
+    return isinstance(e, OSError) and "No space left on device" in str(e)
+
+
 def message_of(e: BaseException) -> str:
-    """The user-facing text of an error (OSError with its file name, without errno noise)."""
+    """The user-facing text of an error (OSError with its file name, without errno noise).
+
+    A full disk also gets the fix: how much is free where, and how to resume (what a verb
+    finished is kept: files are written to a temporary and renamed when complete)."""
     if isinstance(e, OSError) and e.strerror:
-        return f"{e.filename}: {e.strerror}" if e.filename else e.strerror
-    return str(e) or type(e).__name__
+        text = f"{e.filename}: {e.strerror}" if e.filename else e.strerror
+    else:
+        text = str(e) or type(e).__name__
+    if disk_full(e):
+        from cogrnav.offline.io import disk_free
+
+        where = Path(e.filename) if isinstance(e, OSError) and e.filename else Path.cwd()
+        text += (
+            f"\nThe disk is full ({disk_free(where) / 1e9:.1f} GB free on the file system of "
+            f"{where}). Free space there, or point --out at a larger disk, and rerun: `bake`, "
+            "`run` and `study` resume when run again, `train` with --resume; each keeps what "
+            "it finished."
+        )
+    return text
 
 
 __all__ = [
@@ -74,5 +99,6 @@ __all__ = [
     "UsageError",
     "check_out_dir",
     "check_range",
+    "disk_full",
     "message_of",
 ]

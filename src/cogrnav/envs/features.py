@@ -412,16 +412,10 @@ PACK_MIN_BYTES = 256 << 20
 
 
 def _disk_free(folder: Path) -> int:
-    """Free bytes on the file system that holds ``folder`` (its first existing ancestor)."""
-    import shutil
+    """Free bytes on the file system that holds ``folder`` (:func:`cogrnav.offline.io.disk_free`)."""
+    from cogrnav.offline.io import disk_free
 
-    p = folder
-    while not p.exists() and p != p.parent:
-        p = p.parent
-    try:
-        return shutil.disk_usage(p).free
-    except OSError:
-        return 0
+    return disk_free(folder)
 
 
 class _locked:

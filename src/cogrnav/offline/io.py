@@ -42,3 +42,17 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
 def write_json_atomic(path: str | Path, obj: Any, indent: int | None = None) -> None:
     with atomic_path(path) as tmp:
         tmp.write_text(json.dumps(obj, indent=indent))
+
+
+def disk_free(folder: str | Path) -> int:
+    """Free bytes on the file system that holds ``folder`` (its first existing ancestor; 0 when
+    that cannot be read)."""
+    import shutil
+
+    p = Path(folder)
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    try:
+        return shutil.disk_usage(p).free
+    except OSError:
+        return 0

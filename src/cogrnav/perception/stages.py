@@ -127,6 +127,9 @@ class ResNetStage(_CachedModels):
 
     name = "resnet18"
     outputs: tuple[str, ...] = (RESNET_FILE,)
+    bytes_per_view = 512 * 7 * 7 * 2
+    """The float16 map alone, a lower bound for the bake's disk check (HDF5's per-key overhead
+    makes it ~62 KB a view on disk)."""
 
     def __init__(self, cfg: PerceptionConfig) -> None:
         super().__init__()

@@ -33,7 +33,7 @@ from cogrnav.categories import (
     robothor_scene_names,
     robothor_split_of,
 )
-from cogrnav.offline.io import write_json_atomic
+from cogrnav.offline.io import disk_free, write_json_atomic
 from cogrnav.sources.stage import Stage
 from cogrnav.sources.synthetic import WorldConfig, WorldStage
 
@@ -410,6 +410,36 @@ def _pool_init() -> None:
         pass
 
 
+def check_disk_space(stage: Stage, root: Path, todo: list[str]) -> None:
+    """Refuse a stage that cannot fit on the disk before it starts (the ResNet-18 maps are ~85 %
+    of a dataset: 29 GB for the 75 RoboThor-like apartments), instead of an hour into it.
+
+    A stage that declares ``bytes_per_view`` needs at least that much per view of the scenes it
+    has left (their view counts are in the world stage's markers); scenes the world stage has
+    not rendered yet count 0, so the estimate never exceeds what the stage will write."""
+    per_view = int(getattr(stage, "bytes_per_view", 0))
+    if per_view <= 0:
+        return
+    views = 0
+    for s in todo:
+        try:
+            views += int(json.loads(_done_marker(root / s, "world").read_text()).get("views", 0))
+        except (OSError, ValueError, TypeError):
+            continue
+    need = views * per_view
+    free = disk_free(root)
+    if need > free:
+        from cogrnav.errors import DataError
+
+        raise DataError(
+            f"the {stage.name} stage of {root} will write at least {need / 1e9:.1f} GB "
+            f"({views:,} views of {len(todo)} scenes at {per_view / 1e3:.0f} KB or more each), "
+            f"but its disk has {free / 1e9:.1f} GB free. Free space, bake to a larger disk "
+            "(--out), or bake fewer scenes (--scenes); then rerun the same command: finished "
+            "scenes and stages are kept"
+        )
+
+
 def run_stage(
     stage: Stage,
     root: Path,
@@ -430,6 +460,7 @@ def run_stage(
     todo = [s for s in scenes if not _done_marker(root / s, stage.name).exists()]
     if not todo:
         return
+    check_disk_space(stage, root, todo)
     if stage.name not in meta.get("stages", {}) or not meta["stages"][stage.name]:
         meta.setdefault("stages", {})[stage.name] = stage.prepare(root, meta, scenes) or {}
         if fingerprint is not None:

@@ -16,7 +16,9 @@ class Stage(Protocol):
     pretrain a backbone or train a detector on the training scenes' images); it returns provenance
     that is stored under ``dataset.json["stages"][name]``. ``run_scene`` writes the stage's output
     files into one scene folder, each through ``cogrnav.offline.io.atomic_path``, and may return a
-    small summary dict (stored in the scene's done marker).
+    small summary dict (stored in the scene's done marker). A stage may also declare
+    ``bytes_per_view``, a lower bound of what it writes per view, for the bake's disk check
+    (``cogrnav.sources.bake.check_disk_space``).
     """
 
     name: str

@@ -654,3 +654,21 @@ def test_a_full_disk_gets_the_fix_not_only_the_errno(
         assert "GB free" in err and "--resume" in err and "Traceback" not in err
     assert not disk_full(OSError(2, "No such file or directory", "x"))
     assert not disk_full(ValueError("No space left on device"))
+
+
+def test_a_folder_that_is_no_dataset_is_named_so(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A folder with neither a dataset.json nor lineage scene folders (a typo, an empty dir) was
+    read as the lineage's data, so errors blamed missing scenes or empty splits."""
+    (tmp_path / "notes.json").write_text("{}")
+    (tmp_path / "FloorPlan1").mkdir()  # a scene-like folder without a graph.json
+    for argv in (["show", "--data", str(tmp_path), "--scene", "FloorPlan1", "--out", str(tmp_path / "f")],
+                 ["eval", "--agent", "random", "--data", str(tmp_path), "--split", "test",
+                  "--no-progress"]):  # fmt: skip
+        assert main(argv) == 1
+        err = _err(capsys)
+        assert "not a dataset" in err and "cogrnav bake --out" in err, err
+    with pytest.raises(DatasetError, match="not a dataset"):
+        OfflineDataset(tmp_path)
+    OfflineDataset(tmp_path, strict=False)  # the validator opens it to report on it itself

@@ -638,6 +638,17 @@ class OfflineDataset:
         self.lineage = not p.exists()
         if self.lineage:
             self.meta: dict[str, Any] = lineage_meta(self.root)
+            if strict and not any(self.meta["splits"].values()):
+                # Neither ours nor the lineage's: without this an empty or mistyped folder was
+                # taken for lineage data and every later error blamed a "missing scene".
+                raise DatasetError(
+                    "",
+                    str(self.root),
+                    "",
+                    f"not a dataset: no {DATASET_JSON} and no scene folders with a {GRAPH} "
+                    "(the lineage's layout); bake one with `cogrnav bake --out "
+                    f"{self.root}`, or pass the folder that holds the scenes",
+                )
         else:
             try:
                 self.meta = json.loads(p.read_text())

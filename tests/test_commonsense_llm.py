@@ -531,8 +531,10 @@ def test_unreachable_server_is_retried_then_reported(tmp_path: Path) -> None:
         base_url=f"http://127.0.0.1:{port}/v1", model="m", api_key_env=KEY_ENV, max_retries=1
     )
     sleeps: list[float] = []
-    with pytest.raises(LLMQueryError, match="gave up after 2 attempts.*connection failed"):
+    with pytest.raises(LLMQueryError, match="gave up after 2 attempts.*connection") as ei:
         build_llm_prior(
             c, TARGETS, CATS, str(tmp_path / "c.jsonl"), progress=False, sleep=sleeps.append
         )
     assert len(sleeps) == 1
+    # The message names the endpoint it could not reach and the flag that sets it.
+    assert f"127.0.0.1:{port}/v1 failed" in str(ei.value) and "--llm-base-url" in str(ei.value)

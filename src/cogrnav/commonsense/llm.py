@@ -176,7 +176,11 @@ class ChatClient:
         except o.APITimeoutError:
             raise _Retryable(f"timeout after {self.cfg.timeout} s", None) from None
         except o.APIConnectionError as e:
-            raise _Retryable(f"connection failed ({e})", None) from None
+            raise _Retryable(
+                f"connection to {self.endpoint} failed ({e}); is the server running there? "
+                "check --llm-base-url",
+                None,
+            ) from None
         except o.APIStatusError as e:
             body = _body(e)
             code = e.status_code

@@ -638,7 +638,7 @@ class OfflineDataset:
         self.lineage = not p.exists()
         if self.lineage:
             self.meta: dict[str, Any] = lineage_meta(self.root)
-            if strict and not any(self.meta["splits"].values()):
+            if strict and not self.meta["scene_room_types"]:  # no folder with a graph.json
                 # Neither ours nor the lineage's: without this an empty or mistyped folder was
                 # taken for lineage data and every later error blamed a "missing scene".
                 raise DatasetError(

@@ -410,7 +410,19 @@ def test_bake_unknown_scene_is_a_usage_error(
 ) -> None:
     rc = main(["bake", "--out", str(tmp_path / "d"), "--scenes", "NotAScene", "--no-perception",
                "--no-progress"])  # fmt: skip
-    assert rc == 2 and "'NotAScene' is not a ithor scene" in _err(capsys)
+    assert rc == 2 and "'NotAScene' is not a scene of the ithor family" in _err(capsys)
+
+
+def test_bake_unknown_shift_is_a_usage_error(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """It was a KeyError traceback from the world stage, after --out had been made."""
+    out = tmp_path / "d"
+    rc = main(["bake", "--preset", "smoke", "--shift", "bogus", "--out", str(out),
+               "--no-progress"])  # fmt: skip
+    err = _err(capsys)
+    assert rc == 2 and "--shift 'bogus'" in err and "inverted_rooms" in err, err
+    assert not out.exists()
 
 
 def test_bake_next_to_a_foreign_dataset_json(

@@ -253,7 +253,7 @@ def _checked_split_of(family: str, name: str, scheme: str) -> str:
             "Train_1_1 .. Train_12_5, Val_1_1 .. Val_3_5, Test_1_1 .."
         )  # fmt: skip
         raise UsageError(
-            f"--scenes {name!r} is not a {family} scene; {family} scenes are named {example}"
+            f"--scenes {name!r} is not a scene of the {family} family; its scenes are named {example}"
         ) from None
 
 
@@ -536,6 +536,14 @@ def bake(cfg: BakeConfig) -> list[Path]:
 
     check_range("--workers", cfg.workers, low=0)
     check_range("--image-size", cfg.image_size)
+    from cogrnav.scenes import SHIFTS
+
+    if cfg.shift is not None and cfg.shift not in SHIFTS:
+        # Caught here, not in the world stage's worker: before --out is made or a scene is drawn.
+        raise UsageError(
+            f"--shift {cfg.shift!r} is not a placement shift; choose one of "
+            f"{', '.join(sorted(SHIFTS))} (docs/study.md), or leave --shift out"
+        )
     from cogrnav.scenes.generator import ROOM_SCALE_RANGE
 
     if not ROOM_SCALE_RANGE[0] <= cfg.room_scale <= ROOM_SCALE_RANGE[1]:

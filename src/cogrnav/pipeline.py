@@ -569,8 +569,12 @@ def run(cfg: RunConfig) -> Path:
 
     _say("4/4 evaluate (val selection, then test) and report")
     rep = out / "report"
+    # One torch thread, like the jobs: this scores the runs whose selection a kill cut short,
+    # and at torch's default (2 threads here) beside a busy core it ran ~1.2 s an episode.
     write_report(
-        ReportConfig(runs=[out / "runs"], out=rep, device=cfg.device, progress=cfg.progress)
+        ReportConfig(
+            runs=[out / "runs"], out=rep, device=cfg.device, progress=cfg.progress, threads=1
+        )
     )
     for md in sorted(rep.glob("table*.md")):
         print(md.read_text())

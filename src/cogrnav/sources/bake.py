@@ -411,7 +411,7 @@ def _pool_init() -> None:
 
 
 def check_disk_space(stage: Stage, root: Path, todo: list[str]) -> None:
-    """Refuse a stage that cannot fit on the disk before it starts (the ResNet-18 maps are ~85 %
+    """Refuse a stage that cannot fit on the disk before it starts (the ResNet-18 maps are ~80 %
     of a dataset: 29 GB for the 75 RoboThor-like apartments), instead of an hour into it.
 
     A stage that declares ``bytes_per_view`` needs at least that much per view of the scenes it

@@ -81,3 +81,16 @@ def test_jobs_needs_the_batched_trainer() -> None:
         RunConfig(trainer="a3c", jobs=2).validate()
     with pytest.raises(UsageError, match="--jobs"):
         RunConfig(jobs=0).validate()
+
+
+def test_the_time_left_spreads_the_remaining_runs_over_the_slots() -> None:
+    from cogrnav.pipeline import eta_seconds
+
+    assert eta_seconds([], 5, [10.0], 2) == 0.0  # nothing finished yet: no estimate
+    # mean 20 s; 3 runs not started (60 s) and two running that need 15 and 10 more, 2 slots
+    assert eta_seconds([10.0, 30.0], 3, [5.0, 10.0], 2) == pytest.approx(42.5)
+    # a running run longer than the mean still needs 0, not a negative time
+    assert eta_seconds([20.0], 0, [50.0], 2) == 0.0
+    # the last run alone: the spread would halve it, but one run cannot use two slots
+    assert eta_seconds([20.0], 0, [5.0], 2) == pytest.approx(15.0)
+    assert eta_seconds([20.0], 4, [], 1) == pytest.approx(80.0)

@@ -436,6 +436,21 @@ def _job_process(job: TrainJob, conn: Connection, quiet: bool) -> None:
         conn.close()
 
 
+def eta_seconds(took: list[float], pending: int, running: list[float], n: int) -> float:
+    """Wall time left for ``pending`` runs not started and the runs ``running`` (their elapsed
+    seconds), ``n`` at a time, if each run takes the mean of ``took``: the remaining work spread
+    over ``n`` slots, and never less than the longest running run still needs.
+
+    An estimate for the progress line only: a resumed run that had little left finishes early
+    and pulls the mean down, so the first estimates of a resumed study are low."""
+    if not took:
+        return 0.0
+    mean = sum(took) / len(took)
+    rest = [max(0.0, mean - e) for e in running]
+    work = pending * mean + sum(rest)
+    return max(work / max(1, n), max(rest, default=0.0))
+
+
 def run_parallel(jobs: list[TrainJob], n: int, quiet: bool = False) -> None:
     """Run ``jobs`` in order, ``n`` at a time, each in its own (spawned) process at 1 torch
     thread, without progress bars (their lines would interleave), with the features
@@ -453,6 +468,7 @@ def run_parallel(jobs: list[TrainJob], n: int, quiet: bool = False) -> None:
     names = {j.name for j in jobs}
     running: dict[int, tuple[Any, Connection, TrainJob, float]] = {}
     finished: set[str] = set()
+    took: list[float] = []  # seconds of each run finished in this invocation
     total = len(jobs)
     try:
         while pending or running:
@@ -480,8 +496,13 @@ def run_parallel(jobs: list[TrainJob], n: int, quiet: bool = False) -> None:
                               "(run the same command again to resume them)")  # fmt: skip
                     raise err
                 finished.add(j.name)
-                log.info(f"cogrnav run: {j.name} done in {(time.perf_counter() - t0) / 60:.1f}"
-                         f" min ({len(finished)} of {total} done)")  # fmt: skip
+                now = time.perf_counter()
+                took.append(now - t0)
+                left = eta_seconds(took, len(pending), [now - r[3] for r in running.values()], n)
+                log.info(f"cogrnav run: {j.name} done in {(now - t0) / 60:.1f} min "
+                         f"({len(finished)} of {total} done"
+                         + (f"; about {left / 60:.0f} min left, an estimate from this "
+                            "invocation's runs)" if pending or running else ")"))  # fmt: skip
     finally:
         for p, *_ in running.values():
             p.terminate()

@@ -421,3 +421,29 @@ def test_shared_cpu_stores_are_memory_mapped_and_equal(
     for k in a:
         assert torch.equal(a[k], b[k]), k
     assert FeatureStore.for_env(idx, resident="ram", mmap_dir=tmp_path).tensors
+
+
+def test_a_pack_the_disk_cannot_hold_is_refused_before_writing(
+    root: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A full disk under a sparse memory map kills the process with SIGBUS, so the pack checks
+    the free space first; a RAM store that cannot pack reads the scenes instead."""
+    import cogrnav.envs.features as features
+    from cogrnav.errors import DataError
+
+    _, idx = _pair(root, 2)
+    ref = FeatureStore(idx.arrays)
+    need = sum(t.numel() * t.element_size() for t in ref.tensors.values())
+    (tmp_path / "old_pack").mkdir()  # a stale pack of other files: named in the message
+    monkeypatch.setattr(features, "_disk_free", lambda folder: need // 2)
+    with pytest.raises(DataError, match=r"need .* GB in .*, but its disk has .* free") as e:
+        FeatureStore(idx.arrays, mmap_dir=tmp_path)
+    assert "old_pack" in str(e.value) and "--jobs 1" in str(e.value)
+    assert not list(tmp_path.glob("*/*.npy"))  # nothing was written
+    fallback = FeatureStore.for_env(idx, resident="ram", mmap_dir=tmp_path, pack=True)
+    assert fallback.pack_dir is None
+    for k, t in ref.tensors.items():
+        assert torch.equal(fallback.tensors[k], t), k
+    # with room on the disk the same call packs
+    monkeypatch.setattr(features, "_disk_free", lambda folder: 10 * need + (1 << 30))
+    assert FeatureStore(idx.arrays, mmap_dir=tmp_path).pack_dir is not None

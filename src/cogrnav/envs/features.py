@@ -164,11 +164,13 @@ class FeatureStore:
         if pack is None:
             pack = need >= PACK_MIN_BYTES and _disk_free(folder) >= need + (1 << 30)
         if pack:
+            from cogrnav.errors import DataError
+
             try:
                 return cls(
                     arrays, dtype, device, mmap_dir=folder, progress=progress, ram_from_pack=True
                 )
-            except OSError as e:  # e.g. a read-only dataset folder: read the scenes instead
+            except (OSError, DataError) as e:  # read-only folder, full disk: read the scenes
                 import logging
 
                 logging.getLogger(__name__).warning(
@@ -264,6 +266,7 @@ class FeatureStore:
             pack.mkdir(parents=True, exist_ok=True)
             with _locked(pack / ".lock"):  # ranks / jobs that start together pack it once
                 if not done.is_file():
+                    _check_pack_space(pack, shapes)
                     self._write_pack(arrays, pack, shapes, manifest, progress)
         self.memmaps = {k: np.load(pack / f"{k}.npy", mmap_mode="r") for k in _FIELDS}
         self.pack_dir = pack
@@ -416,6 +419,40 @@ def _disk_free(folder: Path) -> int:
     from cogrnav.offline.io import disk_free
 
     return disk_free(folder)
+
+
+def _check_pack_space(pack: Path, shapes: dict[str, tuple[tuple[int, ...], Any]]) -> None:
+    """Refuse a pack the disk cannot hold, before writing it.
+
+    The pack's ``.npy`` files are sparse memory maps. A write that finds the disk full is then
+    not an ``OSError``: the kernel kills the process with SIGBUS. A ``--jobs 2`` study would only
+    say that a process died (exit code -7), with gigabytes of half-written pack on the disk."""
+    need = sum(int(np.prod(shape)) * np.dtype(dt).itemsize for shape, dt in shapes.values())
+    # A pack left half-written by a killed process is rewritten in place: its blocks free up.
+    mine = 0
+    for f in pack.glob("*.npy"):
+        try:
+            mine += f.stat().st_blocks * 512
+        except (OSError, AttributeError):  # st_blocks is POSIX-only
+            continue
+    free = _disk_free(pack) + mine
+    if need + (256 << 20) > free:  # headroom for the manifest, logs and checkpoints
+        from cogrnav.errors import DataError
+
+        others = sorted(p.name for p in pack.parent.iterdir() if p.is_dir() and p != pack)
+        stale = (
+            f" {len(others)} other pack(s) in {pack.parent} ({', '.join(others)}) were built "
+            "from other files or splits and can be deleted if no run uses them."
+            if others
+            else ""
+        )
+        raise DataError(
+            f"the memory-mapped features of this split need {need / 1e9:.1f} GB in "
+            f"{pack.parent}, but its disk has {free / 1e9:.1f} GB free. Free space there and "
+            "rerun (the whole `.resident` folder can be deleted: it is rebuilt when needed)."
+            f"{stale} Runs with --jobs 1 hold a split in RAM instead when it takes at most "
+            "half the available memory."
+        )
 
 
 class _locked:

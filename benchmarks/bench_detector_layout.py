@@ -15,6 +15,7 @@ import time
 
 import numpy as np
 import torch
+from detector_batch import synthetic_batch, train_step
 
 
 def main() -> None:
@@ -36,23 +37,12 @@ def main() -> None:
         torch.manual_seed(0)
         m = build_detr(cfg, cats).train().to(memory_format=layout)
         opt = torch.optim.AdamW(m.parameters(), lr=1e-4, foreach=True)
-        x = torch.randn(16, 3, 224, 224, generator=g).contiguous(memory_format=layout)
-        labels = [
-            {"class_labels": torch.randint(0, 22, (3,), generator=g),
-             "boxes": torch.rand(3, 4, generator=g) * 0.3 + 0.2}
-            for _ in range(16)
-        ]  # fmt: skip
+        x, labels = synthetic_batch(g, layout=layout)
         fwd, step = [], []
         for _ in range(args.repeats):
-            t0 = time.perf_counter()
-            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=amp):
-                out = m(pixel_values=x, labels=labels)
-            t1 = time.perf_counter()
-            opt.zero_grad()
-            out.loss.backward()
-            opt.step()
-            fwd.append(t1 - t0)
-            step.append(time.perf_counter() - t0)
+            f, b, o = train_step(m, opt, x, labels, amp)
+            fwd.append(f)
+            step.append(f + b + o)
         m.eval()
         xi = torch.randn(32, 3, 224, 224, generator=g).contiguous(memory_format=layout)
         inf = []
@@ -61,7 +51,7 @@ def main() -> None:
                 t0 = time.perf_counter()
                 m(pixel_values=xi)
                 inf.append((time.perf_counter() - t0) / 32)
-        k = max(1, args.repeats // 3)  # drop warm-up repeats
+        k = max(1, args.repeats // 3) if args.repeats > 1 else 0  # drop warm-up repeats
         rows.append(
             (str(layout).split(".")[-1], np.mean(step[k:]), np.mean(fwd[k:]), np.mean(inf[k:]))
         )

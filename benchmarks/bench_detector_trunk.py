@@ -26,6 +26,7 @@ import time
 
 import numpy as np
 import torch
+from detector_batch import synthetic_batch
 
 
 def main() -> None:
@@ -52,12 +53,7 @@ def main() -> None:
     cats = [f"c{i}" for i in range(22)]
     amp = not args.no_bf16
     g = torch.Generator().manual_seed(0)
-    x = torch.randn(16, 3, 224, 224, generator=g).contiguous(memory_format=torch.channels_last)
-    labels = [
-        {"class_labels": torch.randint(0, 22, (3,), generator=g),
-         "boxes": torch.rand(3, 4, generator=g) * 0.3 + 0.2}
-        for _ in range(16)
-    ]  # fmt: skip
+    x, labels = synthetic_batch(g)
     setups: dict[str, tuple] = {}
     runs = [(k, "234") for k in args.frozen if k] + [
         (0, lv) for lv in args.levels if 0 in args.frozen

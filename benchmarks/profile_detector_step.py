@@ -14,9 +14,9 @@ bookkeeping are small, and a faster step needs fewer FLOPs.
 from __future__ import annotations
 
 import argparse
-import time
 
 import torch
+from detector_batch import synthetic_batch, train_step
 
 
 def main() -> None:
@@ -34,27 +34,13 @@ def main() -> None:
 
     cfg = PerceptionConfig.preset("quick").detr
     amp = not args.no_bf16
-    g = torch.Generator().manual_seed(0)
-    x = torch.randn(16, 3, 224, 224, generator=g).contiguous(memory_format=torch.channels_last)
-    labels = [
-        {"class_labels": torch.randint(0, 22, (3,), generator=g),
-         "boxes": torch.rand(3, 4, generator=g) * 0.3 + 0.2}
-        for _ in range(16)
-    ]  # fmt: skip
+    x, labels = synthetic_batch(torch.Generator().manual_seed(0))
     torch.manual_seed(0)
     m = fast_layout(build_detr(cfg, [f"c{i}" for i in range(22)]).train())
     opt = torch.optim.AdamW([p for p in m.parameters() if p.requires_grad], foreach=True)
 
     def step() -> tuple[float, float, float]:
-        t0 = time.perf_counter()
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=amp):
-            out = m(pixel_values=x, labels=labels)
-        t1 = time.perf_counter()
-        opt.zero_grad()
-        out.loss.backward()
-        t2 = time.perf_counter()
-        opt.step()
-        return t1 - t0, t2 - t1, time.perf_counter() - t2
+        return train_step(m, opt, x, labels, amp)
 
     for _ in range(2):
         step()

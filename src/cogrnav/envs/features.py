@@ -38,6 +38,7 @@ import torch
 from torch import Tensor
 
 from cogrnav.envs.core import SceneArrays
+from cogrnav.errors import DataError
 from cogrnav.offline.reader import DETR, FEATURE_DIM, RESNET
 
 StoreDtype = Literal["float16", "bfloat16", "float32"]
@@ -164,8 +165,6 @@ class FeatureStore:
         if pack is None:
             pack = need >= PACK_MIN_BYTES and _disk_free(folder) >= need + (1 << 30)
         if pack:
-            from cogrnav.errors import DataError
-
             try:
                 return cls(
                     arrays, dtype, device, mmap_dir=folder, progress=progress, ram_from_pack=True
@@ -437,8 +436,6 @@ def _check_pack_space(pack: Path, shapes: dict[str, tuple[tuple[int, ...], Any]]
             continue
     free = _disk_free(pack) + mine
     if need + (256 << 20) > free:  # headroom for the manifest, logs and checkpoints
-        from cogrnav.errors import DataError
-
         others = sorted(p.name for p in pack.parent.iterdir() if p.is_dir() and p != pack)
         stale = (
             f" {len(others)} other pack(s) in {pack.parent} ({', '.join(others)}) were built "

@@ -80,6 +80,12 @@ class Train:
     zoom: float | None = None
     """Pixels: random zoom-in crops in training, window side uniform in [1 - zoom, 1] (0 = off;
     see ``DetrTrainConfig.zoom``)."""
+    rooms_per_type: int | None = None
+    """Also train on the first N training rooms of each room type of the lineage split, each as
+    ``--room-views`` random views rendered into ROOT/detector_rooms (0 = the dataset's own
+    training rooms only; see ``DetrTrainConfig.rooms_per_type``)."""
+    room_views: int | None = None
+    """Random views rendered per detector room (with ``--rooms-per-type``)."""
     lr: float | None = None
     """Override the transformer learning rate (the backbone's keeps the preset's ratio)."""
     device: Literal["auto", "cpu", "cuda"] | None = None
@@ -114,6 +120,9 @@ class Train:
         check_range("--curve-every", self.curve_every, low=0)
         if self.dense_aux is not None and not self.dense_aux >= 0:
             raise UsageError(f"--dense-aux must be >= 0, got {self.dense_aux!r}")
+        if self.rooms_per_type is not None:
+            check_range("--rooms-per-type", self.rooms_per_type, low=0)
+        check_range("--room-views", self.room_views)
         if self.zoom is not None and not 0.0 <= self.zoom < 1.0:
             raise UsageError(f"--zoom must be in [0, 1), got {self.zoom!r}")
         if self.frozen_stages is not None and self.frozen_stages not in (0, 2, 3, 4):
@@ -226,6 +235,10 @@ def _config(args: Train) -> PerceptionConfig:
         d.dense_aux = args.dense_aux
     if args.zoom is not None:
         d.zoom = args.zoom
+    if args.rooms_per_type is not None:
+        d.rooms_per_type = args.rooms_per_type
+    if args.room_views is not None:
+        d.room_views = args.room_views
     if args.lr is not None:
         d.lr_backbone = d.lr_backbone * args.lr / d.lr
         d.lr = args.lr

@@ -79,6 +79,16 @@ class DetrTrainConfig:
     ``image_size`` (so objects grow by up to ``1 / (1 - zoom)``). Boxes are clipped to the
     window; a box is kept if its pixel count times the kept fraction of its area is still
     >= the dataset's ``visibility_min_pixels`` (the rule that made it a gt box). 0 = off."""
+    rooms_per_type: int = 0
+    """Train on more rooms than the dataset holds: its training scenes plus the first N training
+    rooms of each room type of the lineage split (the apartments count as one type), each as
+    ``room_views`` random views rendered by the embedded world into ``ROOT/detector_rooms``
+    (``cogrnav.perception.rooms``; val and test rooms are never used). 0 = every view of the
+    dataset's own training scenes (as before). Needs a dataset of the embedded world."""
+    room_views: int = 200
+    """With ``rooms_per_type`` > 0: random views rendered per detector room (so the training
+    set is about rooms x room_views views; 80 rooms x 200 = 16,000, the size of ``quick``'s
+    own 8 rooms)."""
     train_bf16: bool = False
     """bfloat16 autocast during training where the device supports it (see
     ``PerceptionConfig.bf16``; about 2x faster on AMX CPUs); weights stay float32."""

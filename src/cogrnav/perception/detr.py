@@ -23,6 +23,7 @@ from __future__ import annotations
 import contextlib
 import json
 import math
+import os
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -1043,6 +1044,9 @@ def _request(cfg: PerceptionConfig, train: list[str], meta: dict[str, Any]) -> d
     for k in ("dense_aux", "zoom"):
         if d[k] == 0.0:
             d.pop(k)  # likewise
+    if d["rooms_per_type"] == 0:
+        d.pop("rooms_per_type")  # likewise; room_views means nothing then
+        d.pop("room_views")
     return {"scenes": train, "categories": list(meta["categories"]), "config": d, "seed": cfg.seed}
 
 
@@ -1082,16 +1086,47 @@ def train_or_reuse(
     device = resolve_device(cfg.device)
     categories = list(meta["categories"])
     min_px = min_pixels_of(meta)
+    val = split_scenes(meta, "val", scene_names)
+    train_dirs = [root / s for s in train]
+    what = f"{len(train)} training scenes"
+    rooms: dict[str, Any] | None = None
+    renders = meta.get("generator", "synthetic") == "synthetic"
+    if cfg.detr.rooms_per_type > 0 and not renders:
+        # Real AI2-THOR or the lineage's release: no embedded world to render more rooms with.
+        what += f" (rooms_per_type ignored: generator {meta.get('generator')!r} cannot render)"
+    if cfg.detr.rooms_per_type > 0 and renders:
+        from cogrnav.perception.rooms import ensure_detector_rooms
+
+        if cfg.detr.inputs != "pixels":
+            raise ValueError(
+                f"DetrTrainConfig.rooms_per_type={cfg.detr.rooms_per_type} renders rooms as "
+                "pixels, which have no stored ResNet-18 maps: it needs inputs='pixels' (or "
+                "rooms_per_type=0)"
+            )
+
+        train_dirs, rooms = ensure_detector_rooms(
+            root, meta, cfg.detr.rooms_per_type, cfg.detr.room_views, cfg.seed,
+            workers=os.cpu_count() or 1, log=log,
+        )  # fmt: skip
+        what = (
+            f"{rooms['views']:,} views of {len(train_dirs)} training rooms "
+            f"({rooms['render_seconds']:.0f} s to render {rooms['rendered_now']} of them)"
+        )
     if log is not None:
         log(
-            f"detr: training on {len(train)} training scenes for {cfg.detr.steps} steps "
+            f"detr: training on {what} for {cfg.detr.steps} steps "
             f"({cfg.detr.image_size}px, batch {cfg.detr.batch_size}, {device})"
         )
-    val = split_scenes(meta, "val", scene_names)
     model, prov = train_detr(
-        [root / s for s in train], categories, min_px, cfg.detr, device, cfg.seed, backbone_sd, log,
+        train_dirs, categories, min_px, cfg.detr, device, cfg.seed, backbone_sd, log,
         curve_dirs=[root / s for s in val],
     )  # fmt: skip
+    if cfg.detr.rooms_per_type > 0 and not renders:
+        prov["detector_rooms_ignored"] = f"generator {meta.get('generator')!r} cannot render"
+    if rooms is not None:
+        prov["detector_rooms"] = rooms
+        # The goal's clock (docs/perception.md): rendering the rooms is part of training.
+        prov["seconds_with_rooms"] = round(prov["seconds"] + rooms["render_seconds"], 2)
     prov["request"] = request
     prov["eval"] = {}
     slots: dict[str, SlotScores] = {}

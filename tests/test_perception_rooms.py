@@ -95,7 +95,7 @@ def test_detector_train_rooms_flag_trains_on_the_rooms_and_records_them(
     assert prov["request"]["config"]["rooms_per_type"] == 1
     assert prov["request"]["config"]["room_views"] == 2
     # Without the flag the request is the one detectors were saved with before it existed.
-    plain = _request(PerceptionConfig.preset("quick"), ["FloorPlan1"], _meta(root))
+    plain = _request(PerceptionConfig.preset("smoke"), ["FloorPlan1"], _meta(root))
     assert "rooms_per_type" not in plain["config"] and "room_views" not in plain["config"]
     bad = ["detector", "train", "--data", str(root), "--preset", "smoke", "--rooms-per-type", "-1"]
     assert cogrnav_main(bad) == 2

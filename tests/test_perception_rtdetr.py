@@ -65,8 +65,14 @@ def test_quick_preset_trains_rt_detr_and_keeps_the_maps_detr_as_an_arch() -> Non
     q = PerceptionConfig.preset("quick")
     assert q.detector == "oracle"  # the learned detector is opted into (--detector detr)
     assert q.detr.arch == "rt_detr" and q.detr.inputs == "pixels" and q.detr.image_size == 224
+    # It trains on 80 of the lineage's training rooms (docs/perception.md); smoke on its own.
+    assert (q.detr.rooms_per_type, q.detr.room_views) == (20, 200)
+    s = PerceptionConfig.preset("smoke")
+    s.with_arch("smoke", "rt_detr")
+    assert s.detr.rooms_per_type == 0
     q.with_arch("quick", "detr")
     assert q.detr.arch == "detr" and q.detr.inputs == "resnet18_maps"
+    assert q.detr.rooms_per_type == 0  # rendered rooms have no stored maps
     p = PerceptionConfig.preset("paper")
     assert p.detr.arch == "detr"  # the paper's DETR
     with pytest.raises(ValueError, match="no 'rt_detr' detector schedule for preset 'paper'"):

@@ -274,6 +274,10 @@ _CPU_RTDETR = DetrTrainConfig(
     dense_aux=1.0,
     train_bf16=True,
     log_every=100,
+    # 2 training rooms per type are too few for the detector; these 80 gave +0.06 mAP on val
+    # and test at equal steps (docs/perception.md, "More training rooms for the detector").
+    rooms_per_type=20,
+    room_views=200,
 )
 
 DETR_PRESETS: dict[tuple[str, str], DetrTrainConfig] = {
@@ -288,6 +292,7 @@ DETR_PRESETS: dict[tuple[str, str], DetrTrainConfig] = {
         num_denoising=10,
         decoder_layers=1,
         log_every=0,
+        rooms_per_type=0,  # the smoke world's own rooms: rendering 80 more would dwarf 4 steps
     ),
 }
 """Detector schedules for ``(preset, arch)`` pairs other than a preset's own ``detr``

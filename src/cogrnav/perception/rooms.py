@@ -96,7 +96,7 @@ def _render_room(job: tuple[str, dict[str, Any]]) -> tuple[str, int, float]:
     from cogrnav.render.annotate import annotate
     from cogrnav.scenes import generate
     from cogrnav.scenes.model import parse_viewpoint_key
-    from cogrnav.sources.synthetic import WorldConfig, _encode, _renderer, build_graph
+    from cogrnav.sources.synthetic import WorldConfig, _encode, _renderer, build_graph, gt_row
 
     t0 = time.perf_counter()
     out_dir = Path(out)
@@ -122,11 +122,7 @@ def _render_room(job: tuple[str, dict[str, Any]]) -> tuple[str, int, float]:
             x, z, rot, hor = parse_viewpoint_key(key)
             rgb, ids = r.render(x, z, rot, hor)
             f.create_dataset(key, data=_encode(rgb, cfg.image_format, cfg.jpeg_quality))
-            gt[key] = [
-                [a["object_id"], *[int(v) for v in a["box"]], int(a["pixels"]),
-                 round(float(a["distance"]), 3)]
-                for a in annotate(scene, ids, x, z, rot, hor, scene.camera_height)
-            ]  # fmt: skip
+            gt[key] = [gt_row(a) for a in annotate(scene, ids, x, z, rot, hor, scene.camera_height)]
     write_json_atomic(out_dir / "gt_boxes.json", gt)
     seconds = time.perf_counter() - t0
     write_json_atomic(out_dir / VIEWS_FILE, {**req, "rendered": len(pick), "seconds": seconds})

@@ -139,6 +139,16 @@ class WorldConfig:
         return max(1, round(self.min_pixels_at_300 * (w * h) / (300 * 300)))
 
 
+def gt_row(a: dict[str, Any]) -> list[Any]:
+    """One ``gt_boxes.json`` row of an annotation: [object_id, x0, y0, x1, y1, pixels, distance]."""
+    return [
+        a["object_id"],
+        *[int(v) for v in a["box"]],
+        int(a["pixels"]),
+        round(float(a["distance"]), 3),
+    ]
+
+
 def _encode(rgb: np.ndarray, fmt: str, quality: int) -> np.ndarray:
     import io
 
@@ -204,8 +214,7 @@ def write_world(
             f.create_dataset(key, data=_encode(rgb, cfg.image_format, cfg.jpeg_quality))
             rows = []
             for a in annotations:
-                b = [int(v) for v in a["box"]]
-                rows.append([a["object_id"], *b, int(a["pixels"]), round(float(a["distance"]), 3)])
+                rows.append(gt_row(a))
                 # A source with its own visibility rule (AI2-THOR's `visible`) overrides ours.
                 vis = a.get("visible")
                 if vis is None:

@@ -201,6 +201,40 @@ def test_detector_cli_train_eval_export(trained, tmp_path: Path, capsys) -> None
     assert "val" in saved["eval"]
 
 
+def test_train_no_evaluate_skips_the_held_out_pass_and_a_reuse_chooses_the_thresholds(
+    trained, tmp_path: Path, capsys, monkeypatch
+) -> None:
+    """`detector train --no-evaluate` saves the detector without touching val or test (no
+    mAP, no export thresholds); the same request later reuses it and chooses them then."""
+    import shutil
+
+    import cogrnav.perception.detr as detr_mod
+    from cogrnav.cli import main as cogrnav_main
+
+    src, _, _ = trained
+    root = tmp_path / "data"
+    shutil.copytree(src, root)
+    real = detr_mod.evaluate_with_slots
+
+    def no_pass(*a, **k):
+        raise AssertionError("--no-evaluate ran a held-out forward pass")
+
+    monkeypatch.setattr(detr_mod, "evaluate_with_slots", no_pass)
+    args = ["detector", "train", "--data", str(root), "--preset", "smoke", "--steps", "2",
+            "--batch-size", "1", "--image-size", "32", "--layers", "1", "--num-queries", "5"]  # fmt: skip
+    assert cogrnav_main([*args, "--force", "--no-evaluate"]) == 0
+    assert "not evaluated (--no-evaluate)" in capsys.readouterr().out
+    saved = json.loads((root / DETR_WEIGHTS / "provenance.json").read_text())
+    assert saved["eval"] == {} and "thresholds" not in saved
+    assert cogrnav_main([*args, "--no-evaluate"]) == 0  # reused as it is: still no pass
+    monkeypatch.setattr(detr_mod, "evaluate_with_slots", real)
+    assert cogrnav_main(args) == 0  # the same request: reused, thresholds chosen now
+    out = capsys.readouterr().out
+    assert "export thresholds" in out
+    again = json.loads((root / DETR_WEIGHTS / "provenance.json").read_text())
+    assert again["seconds"] == saved["seconds"] and "thresholds" in again
+
+
 @pytest.fixture(scope="module")
 def trained_maps(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict, PerceptionConfig]:
     """Toy dataset baked with ResNet-18 maps + a tiny DETR that reads those stored maps."""
@@ -362,3 +396,58 @@ def test_export_uses_the_thresholds_chosen_on_val(
         make_detector("dataset", OfflineDataset(root), None, torch.device("cpu"), 0.2).threshold
         == 0.2
     )
+
+
+def test_view_outcome_sorts_slots_into_hits_false_alarms_and_misses() -> None:
+    from cogrnav.perception.figure import view_outcome
+
+    gt_boxes = np.array([[0, 0, 10, 10], [50, 50, 60, 60], [20, 20, 30, 30]], dtype=np.float32)
+    gt_labels = np.array([0, 1, 2])
+    best_p = np.array([0.9, 0.8, 0.1, 0.7])
+    best_b = np.array(
+        [[0, 0, 10, 10], [0, 40, 10, 50], [20, 20, 30, 30], [80, 80, 90, 90]], dtype=np.float32
+    )
+    o = view_outcome(best_p, best_b, 0.5, gt_boxes, gt_labels)
+    # 0 on its box; 1 written off its box (and so its gt is missed); 2 on its box but below the
+    # threshold (missed, not written); 3 written with no gt of its class (a false alarm).
+    assert o.hits.tolist() == [0] and o.false.tolist() == [1, 3] and o.missed.tolist() == [1, 2]
+    per_class = np.array([np.inf, 0.5, 0.05, 0.95])  # class 0 switched off, 2's cut lowered
+    o = view_outcome(best_p, best_b, per_class, gt_boxes, gt_labels)
+    assert o.hits.tolist() == [2] and o.false.tolist() == [1] and o.missed.tolist() == [0, 1]
+
+
+def test_detector_show_draws_the_export_slots_of_a_split(trained, tmp_path: Path, capsys) -> None:
+    """`cogrnav detector show` counts what it draws: at threshold 0 every class slot is written,
+    so hits + false alarms = classes x views, and hits + misses = the (view, class) pairs with
+    gt, counted here from the gt boxes themselves."""
+    from PIL import Image
+
+    from cogrnav.cli import main as cogrnav_main
+    from cogrnav.perception.data import SceneImages, min_pixels_of
+    from cogrnav.perception.figure import pick_views
+
+    root, meta, _ = trained
+    out = tmp_path / "det.png"
+    args = ["detector", "show", "--data", str(root), "--split", "test", "--views", "3",
+            "--cols", "2", "--out", str(out), "--score-threshold", "0"]  # fmt: skip
+    assert cogrnav_main(args) == 0
+    line = capsys.readouterr().out.strip().splitlines()[-1]
+    cats = list(meta["categories"])
+    items = pick_views([root / s for s in meta["splits"]["test"]], cats, min_pixels_of(meta), 3)
+    assert len(items) == 3
+    dirs = [root / s for s in meta["splits"]["test"]]
+    two_each = pick_views(dirs, cats, min_pixels_of(meta), 2 * len(dirs))
+    assert [d for d, _ in two_each] == [d for d in dirs for _ in range(2)]  # every room shown
+    present = 0
+    for d, k in items:
+        with SceneImages(d) as s:
+            present += len(set(s.boxes(k, cats, min_pixels_of(meta)).labels.tolist()))
+    counts = dict(zip(("hits", "false", "missed"),
+                      (int(line.split(f" {w}")[0].split()[-1]) for w in ("hits", "false", "missed")),
+                      strict=True))  # fmt: skip
+    assert f"{out}: 3 test views" in line and "0 for every class (set)" in line
+    assert counts["hits"] + counts["false"] == len(cats) * 3
+    assert counts["hits"] + counts["missed"] == present
+    with Image.open(out) as im:
+        assert im.format == "PNG" and im.size[0] > 600 and im.size[1] > 700  # 2 x 2 views
+    assert cogrnav_main(["detector", "show", "--data", str(root), "--views", "0"]) == 2

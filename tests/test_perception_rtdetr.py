@@ -358,6 +358,16 @@ def test_detector_fit_tool_scores_queries_and_encoder_proposals(
         ["train", "queries"], ["train", "encoder"], ["test", "queries"], ["test", "encoder"]
     ]  # fmt: skip
     assert all("mAP@0.5" in ln and "(4 views)" in ln for ln in lines)
+    # Several IoU thresholds: one line each, in the order asked, for each split and readout.
+    res = subprocess.run(
+        [sys.executable, str(tool), "--data", str(root), "--splits", "test", "--views", "4",
+         "--threads", "1", "--iou", "0.5", "0.1", "--image-size", "96"],
+        capture_output=True, text=True, check=True,
+    )  # fmt: skip
+    assert [ln.split()[:3] for ln in res.stdout.splitlines()] == [
+        ["test", "queries", "mAP@0.5"], ["test", "queries", "mAP@0.1"],
+        ["test", "encoder", "mAP@0.5"], ["test", "encoder", "mAP@0.1"],
+    ]  # fmt: skip
 
 
 def test_detector_fit_nms_keeps_the_best_of_overlapping_boxes() -> None:

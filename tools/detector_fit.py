@@ -1,6 +1,7 @@
 """Fit vs generalisation of a saved RT-DETR: mAP@0.5 on training views and on held-out views.
 
     python tools/detector_fit.py --data runs/quick/data --splits train val --views 400
+    python tools/detector_fit.py --data runs/quick/data --splits train test --iou 0.5 0.3 0.1
 
 Scores the detector (default ROOT/weights/detr) on ``--views`` evenly spaced views of each split
 (the same fixed subset rule as ``--curve-every``), two ways:
@@ -12,7 +13,10 @@ Scores the detector (default ROOT/weights/detr) on ``--views`` evenly spaced vie
   the dense one-to-many loss (``--dense-aux``) taught the encoder, and what the decoder adds.
 
 A high train mAP with a low held-out one means the detector generalises poorly from the training
-rooms; a low train mAP means it has not fitted them yet (more steps would help).
+rooms; a low train mAP means it has not fitted them yet (more steps would help). ``--iou 0.5 0.3
+0.1`` scores each at several IoU thresholds: a category that gains much below 0.5 is found but
+badly placed, one that stays at 0 is not found. ``--image-size`` runs the detector at another
+input size than it trained at.
 """
 
 from __future__ import annotations
@@ -80,6 +84,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--splits", nargs="+", default=["train", "val"])
     ap.add_argument("--views", type=int, default=400)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument(
+        "--image-size",
+        type=int,
+        default=None,
+        help="input size to run the detector at (default: the size it trained at)",
+    )
+    ap.add_argument("--iou", type=float, nargs="+", default=[0.5],
+                    help="IoU thresholds to score at (e.g. 0.5 0.3 0.1: a category that gains "
+                    "much below 0.5 is found but badly placed)")  # fmt: skip
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     meta = json.loads((args.data / "dataset.json").read_text())
@@ -89,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
     if not uses_sigmoid(model):
         raise SystemExit("tools/detector_fit.py reads RT-DETR's encoder proposals: an rt_detr "
                          "detector is needed")  # fmt: skip
-    size = int(prov["config"]["image_size"])
+    size = args.image_size or int(prov["config"]["image_size"])
     bf16 = bool(prov.get("train_bf16", False))
     for split in args.splits:
         items = _curve_items([args.data / s for s in meta["splits"][split]], args.views)
@@ -106,10 +119,12 @@ def main(argv: list[str] | None = None) -> int:
                     recs["queries"].append(ImageDetections(*q, gt.boxes, gt.labels))
                     recs["encoder"].append(ImageDetections(*e, gt.boxes, gt.labels))
         for mode, r in recs.items():
-            m, ap_c, _ = mean_average_precision(r, len(cats), 0.5)
-            per = " ".join(f"{c}:{a:.2f}" for c, a in zip(cats, ap_c, strict=True)
-                           if not math.isnan(a))  # fmt: skip
-            print(f"{split:5s} {mode:7s} mAP@0.5 {m:.4f} ({len(r)} views)  {per}", flush=True)
+            for thr in args.iou:
+                m, ap_c, _ = mean_average_precision(r, len(cats), thr)
+                per = " ".join(f"{c}:{a:.2f}" for c, a in zip(cats, ap_c, strict=True)
+                               if not math.isnan(a))  # fmt: skip
+                print(f"{split:5s} {mode:7s} mAP@{thr:g} {m:.4f} ({len(r)} views)  {per}",
+                      flush=True)  # fmt: skip
     return 0
 
 

@@ -24,7 +24,7 @@ VERBS: dict[str, tuple[str, str]] = {
         "cogrnav.commonsense.cli:main",
         "build / show / compare the co-occurrence prior M",
     ),
-    "detector": ("cogrnav.perception.cli:main", "train / eval / export the DETR detector"),
+    "detector": ("cogrnav.perception.cli:main", "train / eval / export / show the DETR detector"),
     "train": ("cogrnav.train.cli:main", "train an agent (A3C or batched; PR two-stage)"),
     "eval": ("cogrnav.evaluate.cli:main", "evaluate an agent: SR / SPL, ALL and L>=5"),
     "select": (

@@ -1,4 +1,4 @@
-"""``cogrnav detector train|eval|calibrate|export``: the DETR detector of a baked dataset.
+"""``cogrnav detector train|eval|calibrate|export|show``: the DETR detector of a baked dataset.
 
 * ``train``  -- train DETR on the dataset's TRAIN scenes (images + gt boxes), evaluate it on the
   held-out splits (mAP@0.5 per category), choose the export's per-class score thresholds on val
@@ -8,6 +8,8 @@
 * ``calibrate`` -- (re)choose a saved detector's export thresholds on val.
 * ``export`` -- write ``detr_features_22cls.hdf5`` for every scene (or ``--scenes``) with the
   saved detector, and record it in dataset.json ``stages.detr``.
+* ``show``   -- a PNG of views of one split: what the export writes (hits, false alarms) and the
+  gt boxes it misses (:mod:`cogrnav.perception.figure`).
 
 On a GPU: ``cogrnav detector train --data ROOT --preset paper`` (device cuda, the lineage's DETR
 size), then ``cogrnav detector export --data ROOT --device cuda``.
@@ -103,6 +105,10 @@ class Train:
     """Override bf16 autocast during training (the paper preset uses it on a CUDA GPU)."""
     force: bool = False
     """Retrain even if ROOT/weights/detr holds a detector trained with the same settings."""
+    evaluate: bool = True
+    """After training, score val and test (mAP@0.5) and choose the export thresholds on val.
+    ``--no-evaluate`` saves the detector without them (for probes: the pass over val and test
+    takes minutes); ``cogrnav detector eval`` and ``calibrate`` do both later."""
     progress: bool = True
     """Print the training loss every few steps (stderr); ``--no-progress`` hides those lines."""
     quiet: bool = False
@@ -173,6 +179,33 @@ class Calibrate(_SavedDetector):
     """Accepted like every long verb's ``--no-progress`` (this subcommand shows no bar)."""
     quiet: bool = False
     """Print only the results, warnings and errors."""
+
+
+@dataclass
+class Show(_SavedDetector):
+    """Draw views of one split with what the export writes for the agent (green: on a gt box of
+    its class; red: elsewhere) and the gt boxes it misses (yellow, dashed), into one PNG."""
+
+    split: str = "test"
+    """Split to draw from (dataset.json splits)."""
+    views: int = 12
+    """Views to draw, evenly spaced over the split's views that hold a gt box."""
+    cols: int = 4
+    """Views per row."""
+    out: Path = Path("detections.png")
+    """The PNG to write."""
+    score_threshold: float | None = None
+    """One threshold for every class instead of the detector's export thresholds."""
+    progress: bool = True
+    """Accepted like every long verb's ``--no-progress`` (this subcommand shows no bar)."""
+    quiet: bool = False
+    """Print only the result line, warnings and errors."""
+
+    def validate(self) -> None:
+        """Range-check the numeric flags (:class:`~cogrnav.errors.UsageError` naming the flag)."""
+        super().validate()
+        check_range("--views", self.views, none_ok=False)
+        check_range("--cols", self.cols, none_ok=False)
 
 
 @dataclass
@@ -249,6 +282,9 @@ def _config(args: Train) -> PerceptionConfig:
         d.init_from = args.init_from
     if args.bf16 is not None:
         d.train_bf16 = args.bf16
+    if not args.evaluate:
+        d.eval_splits = ()
+        d.choose_thresholds = False
     if not args.progress:
         d.log_every = 0  # the periodic loss lines are this subcommand's progress display
     cfg.torch_threads = args.threads
@@ -320,6 +356,11 @@ def run_train(args: Train) -> dict[str, Any]:
         _print_eval(split, res)
     if "thresholds" in prov:
         _print_thresholds(prov["thresholds"])
+    elif not args.evaluate:
+        print(
+            f"not evaluated (--no-evaluate): `cogrnav detector eval --data {root}` scores it, "
+            f"`cogrnav detector calibrate --data {root}` chooses its export thresholds"
+        )
     return prov
 
 
@@ -340,24 +381,30 @@ def run_calibrate(args: Calibrate) -> dict[str, Any]:
     return prov
 
 
-def run_eval(args: Eval) -> dict[str, Any]:
-    from cogrnav.perception.data import min_pixels_of, resolve_device, split_scenes
-    from cogrnav.perception.detr import (
-        DETR_WEIGHTS,
-        evaluate_with_slots,
-        export_thresholds,
-        inputs_of,
-        load_detr,
-    )
-    from cogrnav.perception.slots import slot_report
+def _open_split(
+    args: _SavedDetector, split: str
+) -> tuple[Path, dict[str, Any], list[str], Any, Any, dict[str, Any]]:
+    """The dataset, the scenes of ``split`` (an error names an empty one), the device and the
+    saved detector with its provenance, as the verbs that run it over one split need them."""
+    from cogrnav.perception.data import resolve_device, split_scenes
+    from cogrnav.perception.detr import DETR_WEIGHTS, load_detr
 
     root = Path(args.data)
     meta = _read_meta(root)
-    scenes = split_scenes(meta, args.split)
+    scenes = split_scenes(meta, split)
     if not scenes:
-        raise SystemExit(f"{root / 'dataset.json'}: split {args.split!r} has no scenes")
+        raise SystemExit(f"{root / 'dataset.json'}: split {split!r} has no scenes")
     device = resolve_device(args.device)
     model, prov = load_detr(args.weights or root / DETR_WEIGHTS, device)
+    return root, meta, scenes, device, model, prov
+
+
+def run_eval(args: Eval) -> dict[str, Any]:
+    from cogrnav.perception.data import min_pixels_of
+    from cogrnav.perception.detr import evaluate_with_slots, export_thresholds, inputs_of
+    from cogrnav.perception.slots import slot_report
+
+    root, meta, scenes, device, model, prov = _open_split(args, args.split)
     res, slots = evaluate_with_slots(
         model,
         [root / s for s in scenes],
@@ -376,6 +423,32 @@ def run_eval(args: Eval) -> dict[str, Any]:
     if args.out is not None:
         write_json_atomic(args.out, res, indent=1)
     return res
+
+
+def run_show(args: Show) -> dict[str, Any]:
+    from cogrnav.perception.data import min_pixels_of
+    from cogrnav.perception.detr import export_thresholds
+    from cogrnav.perception.figure import draw_detections, pick_views
+
+    root, meta, scenes, device, model, prov = _open_split(args, args.split)
+    cats = list(meta["categories"])
+    thr, how = export_thresholds(prov, cats, args.score_threshold)
+    items = pick_views([root / s for s in scenes], cats, min_pixels_of(meta), args.views)
+    if not items:
+        raise SystemExit(f"{root}: no view of split {args.split!r} holds a gt box to draw")
+    test_map = ((prov.get("eval") or {}).get("test") or {}).get("mAP@0.5")
+    title = f"{prov.get('arch', 'detr')} on {args.split} rooms" + (
+        f" (test mAP@0.5 {test_map})" if test_map is not None else ""
+    )
+    counts = draw_detections(
+        model, items, cats, min_pixels_of(meta), int(prov["config"]["image_size"]), thr, how,
+        args.out, args.cols, device, bool(prov.get("train_bf16", False)), title=title + "\n",
+    )  # fmt: skip
+    print(
+        f"{args.out}: {counts['views']} {args.split} views, {counts['hits']} hits, "
+        f"{counts['false']} false, {counts['missed']} missed (export thresholds: {how})"
+    )
+    return counts
 
 
 def run_export(args: Export) -> list[dict[str, Any]]:
@@ -430,7 +503,7 @@ def run_export(args: Export) -> list[dict[str, Any]]:
 
 def main(argv: list[str] | None = None) -> int:
     args = tyro.extras.subcommand_cli_from_dict(
-        {"train": Train, "eval": Eval, "calibrate": Calibrate, "export": Export},
+        {"train": Train, "eval": Eval, "calibrate": Calibrate, "export": Export, "show": Show},
         prog="cogrnav detector",
         args=sys.argv[1:] if argv is None else argv,
         description=__doc__,
@@ -447,6 +520,8 @@ def main(argv: list[str] | None = None) -> int:
         run_eval(args)
     elif isinstance(args, Calibrate):
         run_calibrate(args)
+    elif isinstance(args, Show):
+        run_show(args)
     else:
         run_export(args)
     return 0

@@ -139,6 +139,10 @@ class DetrTrainConfig:
     chosen (no val split, or no true positive there)."""
     eval_splits: tuple[str, ...] = ("val", "test")
     """Held-out splits evaluated (mAP@0.5 per category) after training inside ``bake``."""
+    choose_thresholds: bool = True
+    """After training, choose the export's per-class thresholds on val (one forward pass over
+    the val views; see ``score_threshold``). False = save the detector without them; a later
+    ``bake`` that reuses it, or ``cogrnav detector calibrate``, chooses them then."""
     log_every: int = 50
     """Print the training loss every this many steps (0 = never)."""
     curve_every: int = 0

@@ -1037,7 +1037,8 @@ def _request(cfg: PerceptionConfig, train: list[str], meta: dict[str, Any]) -> d
     """What determines trained DETR weights (they are reused only if all of it matches)."""
     d = _cfg_dict(cfg.detr)
     # Export-, eval- and logging-only settings do not change the weights.
-    for k in ("score_threshold", "eval_splits", "log_every", "curve_every", "curve_views"):
+    for k in ("score_threshold", "eval_splits", "choose_thresholds", "log_every", "curve_every",
+              "curve_views"):  # fmt: skip
         d.pop(k)
     if d["levels"] == [2, 3, 4]:
         d.pop("levels")  # the default, so detectors saved before the field existed are reused
@@ -1076,6 +1077,7 @@ def train_or_reuse(
             if (
                 "thresholds" not in old
                 and cfg.detr.score_threshold is None
+                and cfg.detr.choose_thresholds
                 and split_scenes(meta, "val", scene_names)
             ):
                 # Saved before thresholds were chosen on val: choose them once, now.
@@ -1130,7 +1132,11 @@ def train_or_reuse(
     prov["request"] = request
     prov["eval"] = {}
     slots: dict[str, SlotScores] = {}
-    splits = list(cfg.detr.eval_splits) + ([] if "val" in cfg.detr.eval_splits else ["val"])
+    # Val is scored for the export thresholds even when its mAP is not asked for.
+    choose = cfg.detr.score_threshold is None and cfg.detr.choose_thresholds
+    splits = list(cfg.detr.eval_splits)
+    if choose and "val" not in splits:
+        splits.append("val")
     for split in splits:
         scenes = split_scenes(meta, split, scene_names)
         if not scenes:
@@ -1143,7 +1149,7 @@ def train_or_reuse(
             prov["eval"][split] = res
             if log is not None:
                 log(f"detr: {split} mAP@0.5 = {res['mAP@0.5']} on {res['views']} views")
-    if cfg.detr.score_threshold is None:  # an explicit threshold is used as it is
+    if choose:  # an explicit threshold is used as it is
         _add_thresholds(prov, slots, categories, log)
     save_detr(model, wdir, prov)
     return prov

@@ -189,7 +189,8 @@ class Show(_SavedDetector):
     split: str = "test"
     """Split to draw from (dataset.json splits)."""
     views: int = 12
-    """Views to draw, evenly spaced over the split's views that hold a gt box."""
+    """Views to draw: an equal share from each room of the split, evenly spaced over its views
+    that hold a gt box."""
     cols: int = 4
     """Views per row."""
     out: Path = Path("detections.png")

@@ -145,6 +145,13 @@ class DetrTrainConfig:
     ``bake`` that reuses it, or ``cogrnav detector calibrate``, chooses them then."""
     log_every: int = 50
     """Print the training loss every this many steps (0 = never)."""
+
+    @property
+    def picks_thresholds(self) -> bool:
+        """Whether the export's per-class thresholds are chosen on val (no explicit
+        ``score_threshold``, and ``choose_thresholds``)."""
+        return self.score_threshold is None and self.choose_thresholds
+
     curve_every: int = 0
     """Every this many steps, measure mAP@0.5 on ``curve_views`` views of the val split and add it
     to the provenance's ``map_curve`` (0 = never; costs inference time)."""

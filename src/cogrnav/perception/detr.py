@@ -1076,8 +1076,7 @@ def train_or_reuse(
                 log(f"detr: reusing {wdir} (same training request)")
             if (
                 "thresholds" not in old
-                and cfg.detr.score_threshold is None
-                and cfg.detr.choose_thresholds
+                and cfg.detr.picks_thresholds
                 and split_scenes(meta, "val", scene_names)
             ):
                 # Saved before thresholds were chosen on val: choose them once, now.
@@ -1133,7 +1132,7 @@ def train_or_reuse(
     prov["eval"] = {}
     slots: dict[str, SlotScores] = {}
     # Val is scored for the export thresholds even when its mAP is not asked for.
-    choose = cfg.detr.score_threshold is None and cfg.detr.choose_thresholds
+    choose = cfg.detr.picks_thresholds
     splits = list(cfg.detr.eval_splits)
     if choose and "val" not in splits:
         splits.append("val")

@@ -26,7 +26,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, required=True, help="state dict file to write (.pt)")
     ap.add_argument("--steps", type=int, default=200)
     ap.add_argument("--image-size", type=int, default=96)
-    ap.add_argument("--task", default="presence", choices=["presence", "presence+grid"])
+    ap.add_argument("--task", default="presence", choices=["presence", "presence+grid", "centers"])
+    ap.add_argument(
+        "--rooms",
+        action="store_true",
+        help="also train on the detector's rendered training rooms (ROOT/detector_rooms/*)",
+    )
+    ap.add_argument("--bf16", action="store_true", help="bf16 autocast (task centers only)")
     ap.add_argument("--batch-size", type=int, default=16)
     ap.add_argument("--lr", type=float, default=1e-3)
     ap.add_argument("--seed", type=int, default=0)
@@ -50,9 +56,19 @@ def main(argv: list[str] | None = None) -> int:
 
     apply_threads(args.threads)
     meta = json.loads((root / "dataset.json").read_text())
-    train = split_scenes(meta, "train")
-    model, prov = pretrain_resnet(
-        [root / s for s in train],
+    dirs = [root / s for s in split_scenes(meta, "train")]
+    if args.rooms:
+        held_out = set(split_scenes(meta, "val")) | set(split_scenes(meta, "test"))
+        extra = sorted(p for p in (root / "detector_rooms").glob("*") if p.is_dir())
+        if not extra:
+            ap.error(f"--rooms: no rendered rooms under {root / 'detector_rooms'}")
+        bad = [p.name for p in extra if p.name in held_out]
+        if bad:
+            ap.error(f"--rooms: {bad} are val/test rooms of this dataset")
+        have = {d.name for d in dirs}
+        dirs += [p for p in extra if p.name not in have]
+    common = (
+        dirs,
         list(meta["categories"]),
         min_pixels_of(meta),
         args.steps,
@@ -61,9 +77,17 @@ def main(argv: list[str] | None = None) -> int:
         args.image_size,
         args.seed,
         resolve_device(args.device),
-        log=lambda m: print(m, file=sys.stderr, flush=True),
-        task=args.task,
     )
+
+    def say(m: str) -> None:
+        print(m, file=sys.stderr, flush=True)
+
+    if args.task == "centers":
+        from cogrnav.perception.centers import pretrain_centers
+
+        model, prov = pretrain_centers(*common, log=say, bf16=args.bf16)
+    else:
+        model, prov = pretrain_resnet(*common, log=say, task=args.task)
     out.parent.mkdir(parents=True, exist_ok=True)
     buf = io.BytesIO()
     torch.save(model.cpu().state_dict(), buf)

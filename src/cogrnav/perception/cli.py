@@ -88,6 +88,10 @@ class Train:
     training rooms only; see ``DetrTrainConfig.rooms_per_type``)."""
     room_views: int | None = None
     """Random views rendered per detector room (with ``--rooms-per-type``)."""
+    centers_steps: int | None = None
+    """Pretrain the detector's backbone from random weights on dense object centres in its
+    training views for N steps first (0 = start from the dataset's ResNet-18; see
+    ``DetrTrainConfig.centers_steps``)."""
     lr: float | None = None
     """Override the transformer learning rate (the backbone's keeps the preset's ratio)."""
     device: Literal["auto", "cpu", "cuda"] | None = None
@@ -129,6 +133,8 @@ class Train:
         if self.rooms_per_type is not None:
             check_range("--rooms-per-type", self.rooms_per_type, low=0)
         check_range("--room-views", self.room_views)
+        if self.centers_steps is not None:
+            check_range("--centers-steps", self.centers_steps, low=0)
         if self.zoom is not None and not 0.0 <= self.zoom < 1.0:
             raise UsageError(f"--zoom must be in [0, 1), got {self.zoom!r}")
         if self.frozen_stages is not None and self.frozen_stages not in (0, 2, 3, 4):
@@ -273,6 +279,8 @@ def _config(args: Train) -> PerceptionConfig:
         d.rooms_per_type = args.rooms_per_type
     if args.room_views is not None:
         d.room_views = args.room_views
+    if args.centers_steps is not None:
+        d.centers_steps = args.centers_steps
     if args.lr is not None:
         d.lr_backbone = d.lr_backbone * args.lr / d.lr
         d.lr = args.lr

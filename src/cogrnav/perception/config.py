@@ -89,6 +89,17 @@ class DetrTrainConfig:
     """With ``rooms_per_type`` > 0: random views rendered per detector room (so the training
     set is about rooms x room_views views; 80 rooms x 200 = 16,000, the size of ``quick``'s
     own 8 rooms)."""
+    centers_steps: int = 0
+    """``inputs='pixels'``: before the detector trains, pretrain its ResNet-18 backbone from
+    random weights for this many steps on dense object centres in the detector's own training
+    views (``cogrnav.perception.centers``: a CenterNet heatmap per category at stride 8 and the
+    box size, batch ``batch_size`` at ``image_size``, AdamW lr ``centers_lr``, bf16 per
+    ``train_bf16``), and start the detector from it instead of the dataset's ResNet-18. The
+    dataset's ResNet-18 (the agent's visual features) is not changed. The time counts in the
+    detector's training time. 0 = off."""
+    centers_lr: float = 1e-3
+    """With ``centers_steps`` > 0: peak learning rate of the centre pretraining (100 warm-up
+    steps, then cosine to 10 %)."""
     train_bf16: bool = False
     """bfloat16 autocast during training where the device supports it (see
     ``PerceptionConfig.bf16``; about 2x faster on AMX CPUs); weights stay float32."""
@@ -175,11 +186,15 @@ class PerceptionConfig:
     """Adam learning rate of the self-pretraining."""
     pretrain_image_size: int = 224
     """Input size during self-pretraining (smaller is faster on CPU; features are always 224)."""
-    pretrain_task: Literal["presence", "presence+grid"] = "presence"
+    pretrain_task: Literal["presence", "presence+grid", "centers"] = "presence"
     """Self-pretraining target. ``presence``: which categories are in the image (BCE on ``fc``).
     ``presence+grid``: that plus, per cell of the layer4 grid, which categories' gt boxes overlap
     the cell (a 1x1-conv head on layer4, BCE; the head is not saved, the weights file keeps
-    torchvision's layout). A denser, still free, supervision of the same boxes."""
+    torchvision's layout). A denser, still free, supervision of the same boxes.
+    ``centers``: dense object centres at stride 8 (a CenterNet heatmap per category and the box
+    size, from a top-down neck over layer2-4 that is not saved; AdamW with warm-up and cosine,
+    bf16 autocast per ``bf16``; ``cogrnav.perception.centers``): it supervises *where* objects
+    are in the stages RT-DETR reads."""
     detector: Literal["oracle", "detr"] = "oracle"
     """``oracle``: boxes/labels from the id buffer, labelled ``oracle-detection``; ``detr``: a
     DETR trained on the training scenes' images."""

@@ -1048,7 +1048,42 @@ def _request(cfg: PerceptionConfig, train: list[str], meta: dict[str, Any]) -> d
     if d["rooms_per_type"] == 0:
         d.pop("rooms_per_type")  # likewise; room_views means nothing then
         d.pop("room_views")
+    if d["centers_steps"] == 0:
+        d.pop("centers_steps")  # likewise
+        d.pop("centers_lr")
     return {"scenes": train, "categories": list(meta["categories"]), "config": d, "seed": cfg.seed}
+
+
+def _centers_backbone(
+    train_dirs: list[Path],
+    categories: list[str],
+    min_px: int,
+    cfg: DetrTrainConfig,
+    device: torch.device,
+    seed: int,
+    log: Any,
+) -> tuple[dict[str, Tensor], dict[str, Any]]:
+    """``DetrTrainConfig.centers_steps``: a ResNet-18 pretrained on dense object centres in the
+    detector's training views; its state dict and a provenance without the loss curve."""
+    from cogrnav.perception.centers import pretrain_centers
+    from cogrnav.perception.resnet import bf16_supported
+
+    if cfg.inputs != "pixels" or cfg.init_from is not None:
+        raise ValueError(
+            f"DetrTrainConfig.centers_steps={cfg.centers_steps} pretrains the backbone the "
+            "detector trains on pixels: it needs inputs='pixels' and no init_from (or "
+            "centers_steps=0)"
+        )
+    if log is not None:
+        log(f"detr: pretraining the backbone on object centres for {cfg.centers_steps} steps")
+    resnet, prov = pretrain_centers(
+        train_dirs, categories, min_px, cfg.centers_steps, cfg.batch_size, cfg.centers_lr,
+        cfg.image_size, seed, device, log=log,
+        bf16=bool(cfg.train_bf16 and bf16_supported(device)),
+    )  # fmt: skip
+    prov.pop("scenes", None)  # the detector's provenance lists them
+    prov.pop("categories", None)
+    return {k: v.detach().cpu() for k, v in resnet.state_dict().items()}, prov
 
 
 def train_or_reuse(
@@ -1113,6 +1148,11 @@ def train_or_reuse(
             f"{rooms['views']:,} views of {len(train_dirs)} training rooms "
             f"({rooms['render_seconds']:.0f} s to render {rooms['rendered_now']} of them)"
         )
+    centers: dict[str, Any] | None = None
+    if cfg.detr.centers_steps > 0:
+        backbone_sd, centers = _centers_backbone(
+            train_dirs, categories, min_px, cfg.detr, device, cfg.seed, log
+        )
     if log is not None:
         log(
             f"detr: training on {what} for {cfg.detr.steps} steps "
@@ -1124,10 +1164,17 @@ def train_or_reuse(
     )  # fmt: skip
     if cfg.detr.rooms_per_type > 0 and not renders:
         prov["detector_rooms_ignored"] = f"generator {meta.get('generator')!r} cannot render"
+    if centers is not None:
+        prov["backbone_init"] = f"centre-pretrained ResNet-18 ({cfg.detr.centers_steps} steps)"
+        prov["backbone_centers"] = centers
+        # The goal's clock: the backbone's pretraining is part of the detector's training.
+        prov["seconds_with_centers"] = round(prov["seconds"] + centers["seconds"], 2)
     if rooms is not None:
         prov["detector_rooms"] = rooms
         # The goal's clock (docs/perception.md): rendering the rooms is part of training.
-        prov["seconds_with_rooms"] = round(prov["seconds"] + rooms["render_seconds"], 2)
+        prov["seconds_with_rooms"] = round(
+            prov.get("seconds_with_centers", prov["seconds"]) + rooms["render_seconds"], 2
+        )
     prov["request"] = request
     prov["eval"] = {}
     slots: dict[str, SlotScores] = {}

@@ -25,12 +25,14 @@ from torch import Tensor, nn
 
 from cogrnav.perception.data import GtBoxes, SceneImages, to_tensor
 
-PretrainTask = Literal["presence", "presence+grid"]
-PRETRAIN_TASKS: tuple[str, ...] = ("presence", "presence+grid")
+PretrainTask = Literal["presence", "presence+grid", "centers"]
+PRETRAIN_TASKS: tuple[str, ...] = ("presence", "presence+grid", "centers")
 TASK_DESCRIPTIONS = {
     "presence": "multi-label category presence (BCE) from gt_boxes.json",
     "presence+grid": "multi-label category presence (BCE) + per-cell category occupancy of the "
     "layer4 grid (1x1-conv head, BCE) from gt_boxes.json",
+    "centers": "dense object centres at stride 8 (CenterNet focal heatmap + log size) from "
+    "gt_boxes.json",
 }
 """The provenance's ``task`` text per ``PerceptionConfig.pretrain_task``."""
 
@@ -239,6 +241,44 @@ def _pos_weight(freq: np.ndarray, device: torch.device) -> Tensor:
     return torch.from_numpy(w).to(device)
 
 
+def pretrain_provenance(
+    task: str,
+    scene_dirs: list[Path],
+    views: int,
+    categories: list[str],
+    min_pixels: int,
+    steps: int,
+    batch_size: int,
+    lr: float,
+    image_size: int,
+    seed: int,
+    device: torch.device,
+    curve: list[float],
+    t0: float,
+) -> dict[str, Any]:
+    """The provenance every self-pretraining task records (``t0``: its ``perf_counter`` start)."""
+    every = max(1, len(curve) // 50)
+    return {
+        "source": "self-pretrained",
+        "task": TASK_DESCRIPTIONS[task],
+        "pretrain_task": task,
+        "scenes": [d.name for d in scene_dirs],
+        "views": views,
+        "categories": list(categories),
+        "min_pixels": min_pixels,
+        "steps": steps,
+        "batch_size": batch_size,
+        "lr": lr,
+        "image_size": image_size,
+        "seed": seed,
+        "device": str(device),
+        "loss_first": curve[0],
+        "loss_last10": float(np.mean(curve[-10:])),
+        "loss_curve": [round(v, 5) for v in curve[::every]],
+        "seconds": round(time.perf_counter() - t0, 2),
+    }
+
+
 def pretrain_resnet(
     scene_dirs: list[Path],
     categories: list[str],
@@ -351,26 +391,10 @@ def pretrain_resnet(
     finally:
         for s in scenes:
             s.close()
-    every = max(1, len(curve) // 50)
-    prov = {
-        "source": "self-pretrained",
-        "task": TASK_DESCRIPTIONS[task],
-        "pretrain_task": task,
-        "scenes": [d.name for d in scene_dirs],
-        "views": len(items),
-        "categories": list(categories),
-        "min_pixels": min_pixels,
-        "steps": steps,
-        "batch_size": batch_size,
-        "lr": lr,
-        "image_size": image_size,
-        "seed": seed,
-        "device": str(device),
-        "loss_first": curve[0],
-        "loss_last10": float(np.mean(curve[-10:])),
-        "loss_curve": [round(v, 5) for v in curve[::every]],
-        "seconds": round(time.perf_counter() - t0, 2),
-    }
+    prov = pretrain_provenance(
+        task, scene_dirs, len(items), categories, min_pixels, steps, batch_size, lr,
+        image_size, seed, device, curve, t0,
+    )  # fmt: skip
     if use_grid:
         prov["grid_size"] = grid
         prov["loss_presence_last10"] = float(np.mean(parts["presence"][-10:]))

@@ -180,7 +180,7 @@ class ResNetStage(_CachedModels):
                 f"resnet18: no weights file given; self-pretraining on {len(train)} training "
                 f"scenes for {self.cfg.pretrain_steps} steps"
             )
-            model, prov = pretrain_resnet(
+            args = (
                 [root / s for s in train],
                 list(meta["categories"]),
                 min_pixels_of(meta),
@@ -190,9 +190,13 @@ class ResNetStage(_CachedModels):
                 self.cfg.pretrain_image_size,
                 self.cfg.seed,
                 device,
-                log=_log,
-                task=self.cfg.pretrain_task,
             )
+            if self.cfg.pretrain_task == "centers":
+                from cogrnav.perception.centers import pretrain_centers
+
+                model, prov = pretrain_centers(*args, log=_log, bf16=self.cfg.use_bf16(device))
+            else:
+                model, prov = pretrain_resnet(*args, log=_log, task=self.cfg.pretrain_task)
             prov["request"] = request
             _save_state_dict(model.cpu().state_dict(), pt)
         prov["weights_file"] = RESNET_WEIGHTS

@@ -1,0 +1,221 @@
+"""Dense self-pretraining of the ResNet-18: per-class object centres at stride 8 (CenterNet-style).
+
+The presence task (``resnet.pretrain_resnet``) teaches the backbone *which* categories are in a
+view from one pooled vector, so its stride-8/16 stages, the ones RT-DETR reads, get almost no
+signal about *where*. Here a light top-down neck over layer2-4 predicts, on the stride-8 grid
+(28 x 28 at 224 px), a heatmap per category with a Gaussian peak at each gt box's centre and the
+box's log width and height there (Zhou et al., "Objects as Points", 2019): the supervision the
+renderer gives for free (gt boxes from the id buffer), dense, and with no transformer or
+Hungarian matching, so a step costs about a third of a detector step. The neck and heads are
+discarded afterwards: the result is a plain ResNet-18 in torchvision's layout.
+
+Shapes (B images, C categories, S = image_size / 8): input (B, 3, size, size) normalised;
+heatmap logits (B, C, S, S); log-size (B, 2, S, S).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from cogrnav.perception.data import GtBoxes, SceneImages, to_tensor
+
+STRIDE = 8
+"""Output stride of the heatmap: layer2's, RT-DETR's finest level."""
+
+
+class CenterHead(nn.Module):
+    """Top-down neck over ResNet-18 layer2/3/4 (128/256/512 ch) and the two CenterNet heads."""
+
+    def __init__(self, num_classes: int, width: int = 128) -> None:
+        super().__init__()
+        self.lat2 = nn.Conv2d(128, width, 1)
+        self.lat3 = nn.Conv2d(256, width, 1)
+        self.lat4 = nn.Conv2d(512, width, 1)
+        self.smooth = nn.Sequential(nn.Conv2d(width, width, 3, padding=1), nn.ReLU(inplace=True))
+        self.heat = nn.Conv2d(width, num_classes, 1)
+        self.size = nn.Conv2d(width, 2, 1)
+        # CenterNet's prior: every cell starts at p = 0.1, so the focal loss is not swamped by
+        # the ~99.9 % negative cells in the first steps.
+        assert self.heat.bias is not None
+        nn.init.constant_(self.heat.bias, -math.log((1 - 0.1) / 0.1))
+
+    def forward(self, c2: Tensor, c3: Tensor, c4: Tensor) -> tuple[Tensor, Tensor]:
+        p = self.lat4(c4)
+        p = self.lat3(c3) + F.interpolate(p, size=c3.shape[-2:], mode="nearest")
+        p = self.lat2(c2) + F.interpolate(p, size=c2.shape[-2:], mode="nearest")
+        p = self.smooth(p)
+        return self.heat(p), self.size(p)
+
+
+def center_targets(
+    gt: GtBoxes, num_classes: int, width: int, height: int, grid: int, flip: bool = False
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Targets of one view on the ``grid`` x ``grid`` output (the image resized to a square).
+
+    Returns ``heat`` (C, G, G) float32: per class, the max over its boxes of an axis-aligned
+    Gaussian exp(-dx^2 / 2sx^2 - dy^2 / 2sy^2) around the box centre's cell, sx = max(0.5, w / 6)
+    in cells (w the box width in cells; sy alike), exactly 1 at the centre cell;
+    ``centers`` (K, 2) int64 (row, col) of each box's centre cell; ``log_size`` (K, 2) float32
+    log(w, h) in cells. ``flip`` mirrors the boxes, for a mirrored image.
+    """
+    heat = np.zeros((num_classes, grid, grid), dtype=np.float32)
+    centers = np.zeros((len(gt.labels), 2), dtype=np.int64)
+    log_size = np.zeros((len(gt.labels), 2), dtype=np.float32)
+    sx_scale, sy_scale = grid / width, grid / height
+    ys, xs = np.arange(grid, dtype=np.float32), np.arange(grid, dtype=np.float32)
+    for k, (c, (x0, y0, x1, y1)) in enumerate(zip(gt.labels, gt.boxes, strict=True)):
+        if flip:
+            x0, x1 = width - x1, width - x0
+        w, h = (x1 - x0) * sx_scale, (y1 - y0) * sy_scale
+        cx, cy = (x0 + x1) / 2 * sx_scale, (y0 + y1) / 2 * sy_scale
+        j = min(grid - 1, max(0, int(cx)))
+        i = min(grid - 1, max(0, int(cy)))
+        sx, sy = max(0.5, w / 6), max(0.5, h / 6)
+        g = np.exp(
+            -((xs - j) ** 2)[None, :] / (2 * sx * sx) - ((ys - i) ** 2)[:, None] / (2 * sy * sy)
+        )
+        heat[int(c)] = np.maximum(heat[int(c)], g)
+        centers[k] = (i, j)
+        log_size[k] = (math.log(max(w, 1e-2)), math.log(max(h, 1e-2)))
+    return heat, centers, log_size
+
+
+def focal_heat_loss(logits: Tensor, target: Tensor) -> Tensor:
+    """CenterNet's penalty-reduced focal loss (alpha 2, beta 4), summed and divided by the peaks.
+
+    logits, target: (B, C, G, G); a cell is a peak where target == 1.
+    """
+    logits = logits.float()
+    pos = target.eq(1).float()
+    log_p = F.logsigmoid(logits)
+    log_1p = F.logsigmoid(-logits)
+    p = log_p.exp()
+    pos_loss = -((1 - p) ** 2) * log_p * pos
+    neg_loss = -((1 - target) ** 4) * p**2 * log_1p * (1 - pos)
+    return (pos_loss.sum() + neg_loss.sum()) / pos.sum().clamp(min=1.0)
+
+
+def _scene_items(scenes: list[SceneImages]) -> list[tuple[int, str]]:
+    return [(si, key) for si, s in enumerate(scenes) for key in s.keys]
+
+
+def pretrain_centers(
+    scene_dirs: list[Path],
+    categories: list[str],
+    min_pixels: int,
+    steps: int,
+    batch_size: int,
+    lr: float,
+    image_size: int,
+    seed: int,
+    device: torch.device,
+    log: Any = None,
+    bf16: bool = False,
+    warmup_steps: int = 100,
+    size_weight: float = 0.1,
+) -> tuple[Any, dict[str, Any]]:
+    """Train a ResNet-18 from random weights on dense object centres in the given training views.
+
+    Each step samples ``batch_size`` views uniformly (seeded), mirrors each with probability 0.5
+    (its targets with it), and minimises :func:`focal_heat_loss` + ``size_weight`` x L1 on the
+    log box size at the centre cells, with AdamW (``lr``, weight decay 1e-4), a linear warm-up
+    of ``warmup_steps`` then cosine decay to 10 %, bf16 autocast when ``bf16``. Returns the
+    ResNet-18 (eval mode, ``fc`` of width C left at its initial weights) and a provenance dict.
+    """
+    from cogrnav.perception.resnet import ResNet18, pretrain_provenance
+
+    if steps < 1:
+        raise ValueError("pretrain_steps must be >= 1")
+    if not scene_dirs:
+        raise ValueError("centre pretraining needs at least one training scene")
+    t0 = time.perf_counter()
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    scenes = [SceneImages(d) for d in scene_dirs]
+    grid = image_size // STRIDE
+    C = len(categories)
+    try:
+        items = _scene_items(scenes)
+        if not items:
+            raise ValueError(f"no views found in training scenes {[d.name for d in scene_dirs]}")
+        model = ResNet18(num_classes=C).to(device)
+        head = CenterHead(C).to(device)
+        params = list(model.parameters()) + list(head.parameters())
+        opt = torch.optim.AdamW(params, lr=lr, weight_decay=1e-4, foreach=True)
+
+        def lr_at(step: int) -> float:
+            if step < warmup_steps:
+                return (step + 1) / warmup_steps
+            t = (step - warmup_steps) / max(1, steps - warmup_steps)
+            return 0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * t))
+
+        sched = torch.optim.lr_scheduler.LambdaLR(opt, lr_at)
+        curve: list[float] = []
+        heat_curve: list[float] = []
+        model.train()
+        head.train()
+        for step in range(steps):
+            idx = rng.integers(0, len(items), size=batch_size)
+            flips = rng.random(batch_size) < 0.5
+            imgs, heats, cells, sizes, batch_of = [], [], [], [], []
+            for b, (i, fl) in enumerate(zip(idx, flips, strict=True)):
+                si, key = items[int(i)]
+                im = scenes[si].image(key)
+                if fl:
+                    im = np.ascontiguousarray(im[:, ::-1])
+                imgs.append(im)
+                w, h = scenes[si].image_size()
+                hm, ctr, ls = center_targets(
+                    scenes[si].boxes(key, categories, min_pixels), C, w, h, grid, bool(fl)
+                )
+                heats.append(hm)
+                cells.append(ctr)
+                sizes.append(ls)
+                batch_of.append(np.full(len(ctr), b, dtype=np.int64))
+            x = to_tensor(imgs, image_size).to(device)
+            target = torch.from_numpy(np.stack(heats)).to(device)
+            with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16):
+                x = model.maxpool(model.relu(model.bn1(model.conv1(x))))
+                c2 = model.layer2(model.layer1(x))
+                c3 = model.layer3(c2)
+                c4 = model.layer4(c3)
+                heat, size = head(c2, c3, c4)
+            lh = focal_heat_loss(heat, target)
+            loss = lh
+            ctr_all = np.concatenate(cells)
+            if len(ctr_all):
+                bi = torch.from_numpy(np.concatenate(batch_of)).to(device)
+                ci = torch.from_numpy(ctr_all).to(device)
+                pred = size.float()[bi, :, ci[:, 0], ci[:, 1]]  # (K, 2)
+                ls_t = torch.from_numpy(np.concatenate(sizes)).to(device)
+                loss = loss + size_weight * F.l1_loss(pred, ls_t)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(params, 10.0)
+            opt.step()
+            sched.step()
+            curve.append(float(loss.detach()))
+            heat_curve.append(float(lh.detach()))
+            if log is not None and (step + 1) % max(1, steps // 20) == 0:
+                log(
+                    f"resnet18 centres step {step + 1}/{steps} loss {np.mean(curve[-20:]):.4f} "
+                    f"(heat {np.mean(heat_curve[-20:]):.4f}) {time.perf_counter() - t0:.0f} s"
+                )
+        model.eval()
+    finally:
+        for s in scenes:
+            s.close()
+    prov = pretrain_provenance(
+        "centers", scene_dirs, len(items), categories, min_pixels, steps, batch_size, lr,
+        image_size, seed, device, curve, t0,
+    )  # fmt: skip
+    prov.update(warmup_steps=warmup_steps, size_weight=size_weight, bf16=bf16)
+    return model, prov

@@ -1064,7 +1064,8 @@ def _centers_backbone(
     log: Any,
 ) -> tuple[dict[str, Tensor], dict[str, Any]]:
     """``DetrTrainConfig.centers_steps``: a ResNet-18 pretrained on dense object centres in the
-    detector's training views; its state dict and a provenance without the loss curve."""
+    detector's training views: its state dict and provenance (less the scene and category
+    lists, which the detector's provenance holds)."""
     from cogrnav.perception.centers import pretrain_centers
     from cogrnav.perception.resnet import bf16_supported
 
@@ -1081,7 +1082,7 @@ def _centers_backbone(
         cfg.image_size, seed, device, log=log,
         bf16=bool(cfg.train_bf16 and bf16_supported(device)),
     )  # fmt: skip
-    prov.pop("scenes", None)  # the detector's provenance lists them
+    prov.pop("scenes", None)
     prov.pop("categories", None)
     return {k: v.detach().cpu() for k, v in resnet.state_dict().items()}, prov
 

@@ -66,8 +66,7 @@ def test_focal_loss_rewards_the_right_heatmap() -> None:
 def test_head_output_is_on_the_stride_8_grid() -> None:
     m, head = ResNet18(num_classes=3).eval(), CenterHead(3).eval()
     with torch.no_grad():
-        x = m.maxpool(m.relu(m.bn1(m.conv1(torch.zeros(2, 3, 64, 64)))))
-        c2 = m.layer2(m.layer1(x))
+        c2 = m.layer2_features(torch.zeros(2, 3, 64, 64))
         c3 = m.layer3(c2)
         heat, size = head(c2, c3, m.layer4(c3))
     assert heat.shape == (2, 3, 64 // STRIDE, 64 // STRIDE) and size.shape == (2, 2, 8, 8)

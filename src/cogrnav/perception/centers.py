@@ -26,6 +26,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from cogrnav.perception.data import GtBoxes, SceneImages, to_tensor
+from cogrnav.perception.resnet import ResNet18, pretrain_provenance
 
 STRIDE = 8
 """Output stride of the heatmap: layer2's, RT-DETR's finest level."""
@@ -103,10 +104,6 @@ def focal_heat_loss(logits: Tensor, target: Tensor) -> Tensor:
     return (pos_loss.sum() + neg_loss.sum()) / pos.sum().clamp(min=1.0)
 
 
-def _scene_items(scenes: list[SceneImages]) -> list[tuple[int, str]]:
-    return [(si, key) for si, s in enumerate(scenes) for key in s.keys]
-
-
 def pretrain_centers(
     scene_dirs: list[Path],
     categories: list[str],
@@ -121,7 +118,7 @@ def pretrain_centers(
     bf16: bool = False,
     warmup_steps: int = 100,
     size_weight: float = 0.1,
-) -> tuple[Any, dict[str, Any]]:
+) -> tuple[ResNet18, dict[str, Any]]:
     """Train a ResNet-18 from random weights on dense object centres in the given training views.
 
     Each step samples ``batch_size`` views uniformly (seeded), mirrors each with probability 0.5
@@ -130,8 +127,6 @@ def pretrain_centers(
     of ``warmup_steps`` then cosine decay to 10 %, bf16 autocast when ``bf16``. Returns the
     ResNet-18 (eval mode, ``fc`` of width C left at its initial weights) and a provenance dict.
     """
-    from cogrnav.perception.resnet import ResNet18, pretrain_provenance
-
     if steps < 1:
         raise ValueError("pretrain_steps must be >= 1")
     if not scene_dirs:
@@ -143,7 +138,7 @@ def pretrain_centers(
     grid = image_size // STRIDE
     C = len(categories)
     try:
-        items = _scene_items(scenes)
+        items = [(si, key) for si, s in enumerate(scenes) for key in s.keys]
         if not items:
             raise ValueError(f"no views found in training scenes {[d.name for d in scene_dirs]}")
         model = ResNet18(num_classes=C).to(device)
@@ -183,8 +178,7 @@ def pretrain_centers(
             x = to_tensor(imgs, image_size).to(device)
             target = torch.from_numpy(np.stack(heats)).to(device)
             with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16):
-                x = model.maxpool(model.relu(model.bn1(model.conv1(x))))
-                c2 = model.layer2(model.layer1(x))
+                c2 = model.layer2_features(x)
                 c3 = model.layer3(c2)
                 c4 = model.layer4(c3)
                 heat, size = head(c2, c3, c4)

@@ -92,10 +92,14 @@ class ResNet18(nn.Module):
                 nn.init.ones_(m.weight)
                 nn.init.zeros_(m.bias)
 
+    def layer2_features(self, x: Tensor) -> Tensor:
+        """(B, 3, H, W) normalised -> layer2 (B, 128, H/8, W/8)."""
+        x = self.maxpool(self.relu(self.bn1(self.conv1(x))))
+        return self.layer2(self.layer1(x))  # type: ignore[no-any-return]
+
     def layer3_features(self, x: Tensor) -> Tensor:
         """(B, 3, H, W) normalised -> layer3 (B, 256, H/16, W/16)."""
-        x = self.maxpool(self.relu(self.bn1(self.conv1(x))))
-        return self.layer3(self.layer2(self.layer1(x)))  # type: ignore[no-any-return]
+        return self.layer3(self.layer2_features(x))  # type: ignore[no-any-return]
 
     def features(self, x: Tensor) -> tuple[Tensor, Tensor]:
         """(B, 3, H, W) normalised -> (layer3 (B, 256, H/16, W/16), layer4 (B, 512, H/32, W/32))."""

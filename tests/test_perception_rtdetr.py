@@ -207,9 +207,7 @@ def test_run_detector_flag_reaches_the_bake(
 
     readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
     lines = [ln for ln in readme.splitlines() if "cogrnav run" in ln and "--detector detr" in ln]
-    assert len(lines) == 1, lines
-    words = shlex.split(lines[0])
-    assert words[0].endswith("cogrnav") and words[1] == "run"
+    assert len(lines) == 2, lines  # the preset's RT-DETR, and the CenterNet
     seen: list[Any] = []
 
     class Stop(Exception):
@@ -221,9 +219,13 @@ def test_run_detector_flag_reaches_the_bake(
 
     monkeypatch.setattr(bake_mod, "bake", fake_bake)
     monkeypatch.chdir(tmp_path)
-    with pytest.raises(Stop):
-        cogrnav_main(words[1:])
-    assert seen[-1].detector == "detr" and seen[-1].preset == "quick"
+    for line in lines:
+        words = shlex.split(line.strip().strip("`"))
+        assert words[0].endswith("cogrnav") and words[1] == "run"
+        with pytest.raises(Stop):
+            cogrnav_main(words[1:])
+        assert seen[-1].detector == "detr" and seen[-1].preset == "quick"
+    assert [c.detector_arch for c in seen] == [None, "centernet"]
     with pytest.raises(Stop):
         cogrnav_main(["run", "--preset", "quick", "--out", str(tmp_path / "q")])
     assert seen[-1].detector is None  # the preset's own: oracle

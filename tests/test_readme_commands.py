@@ -105,6 +105,7 @@ def learned_detection_commands() -> list[str]:
 
 
 @pytest.mark.slow  # the longest test: `pytest -m slow` runs it, and `.ci/run` runs that too
+@pytest.mark.timeout(1200)  # three bakes' detections and three runs; 600 s is the suite's limit
 def test_readme_learned_detection_commands_run(
     smoke_root: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -127,6 +128,13 @@ def test_readme_learned_detection_commands_run(
         perception_config.DETR_PRESETS[("smoke", "rt_detr")], train_bf16=False
     )
     monkeypatch.setitem(
+        perception_config.DETR_PRESETS,
+        ("quick", "centernet"),
+        dataclasses.replace(
+            perception_config.DETR_PRESETS[("smoke", "centernet")], train_bf16=False
+        ),
+    )
+    monkeypatch.setitem(
         perception_config.PRESETS,
         "quick",
         dataclasses.replace(perception_config.PRESETS["quick"], detr=small_detr),
@@ -136,13 +144,17 @@ def test_readme_learned_detection_commands_run(
     assert [c.split()[:2] for c in cmds] == [
         ["cogrnav", "detector"], ["cogrnav", "run"], ["mkdir", "-p"], ["cp", "-r"],
         ["cogrnav", "detector"], ["cogrnav", "run"],
+        ["mkdir", "-p"], ["cp", "-al"], ["rm", "-r"], ["cogrnav", "detector"],
+        ["mkdir", "-p"], ["cp", "-r"], ["cogrnav", "detector"], ["cogrnav", "run"],
     ]  # fmt: skip
     for cmd in cmds:
         words = shlex.split(cmd)
         if words[0] == "mkdir":
             Path(words[2]).mkdir(parents=True)
-        elif words[0] == "cp":
+        elif words[0] == "cp":  # -al (hard links) copies here: nothing writes into a linked file
             shutil.copytree(words[2], words[3])
+        elif words[0] == "rm":
+            shutil.rmtree(words[2])
         else:
             assert main(words[1:]) == 0, cmd
     oracle = json.loads(Path("runs/quick/data/dataset.json").read_text())["stages"]["detr"]
@@ -158,3 +170,10 @@ def test_readme_learned_detection_commands_run(
         Path("runs/quick/data/weights/detr/provenance.json").read_text()
     )
     assert learned["export_threshold"] in report
+    dense = json.loads(Path("runs/quickcn/data/dataset.json").read_text())["stages"]["detr"]
+    assert dense["label"] == "detr" and dense["arch"] == "centernet"
+    assert "detections: learned centernet" in Path("runs/quickcn/report/report.md").read_text()
+    # the CenterNet copy was made without the RT-DETR: the detector there is the CenterNet
+    assert json.loads(Path("runs/cn15/data/weights/detr/config.json").read_text())[
+        "model_type"
+    ] == ("cogrnav_centernet")

@@ -98,6 +98,9 @@ class RunConfig:
     """Detections of the baked dataset: ``oracle`` (ground-truth boxes, labelled
     ``oracle-detection``; smoke's and quick's default) or ``detr`` (the preset's learned
     detector, trained on the training rooms inside the bake: RT-DETR for quick)."""
+    detector_arch: Literal["detr", "rt_detr", "centernet"] | None = None
+    """With ``--detector detr``: the learned detector's family instead of the preset's;
+    ``centernet`` is the dense, non-DETR detector, the best on 2 CPU cores."""
     shift: str | None = None
     """Placement shift of the TEST scenes (cogrnav.scenes.SHIFTS), e.g. fig1."""
     split_scheme: Literal["contiguous", "odd_even"] = "contiguous"
@@ -545,6 +548,7 @@ def run(cfg: RunConfig) -> Path:
                 shift=cfg.shift,
                 split_scheme=cfg.split_scheme,
                 detector=cfg.detector,
+                detector_arch=cfg.detector_arch,
                 progress=cfg.progress,
                 quiet=cfg.quiet,
             )

@@ -9,14 +9,19 @@ renderer gives for free (gt boxes from the id buffer), dense, and with no transf
 Hungarian matching, so a step costs about a third of a detector step. The neck and heads are
 discarded afterwards: the result is a plain ResNet-18 in torchvision's layout.
 
+With ``offset_weight > 0`` the head also predicts each centre's position inside its cell (as
+CenterNet does), and :func:`decode_centers` reads the three maps as a detector: the probe that
+measures how well this dense head alone detects (``tools/pretrain_resnet.py --eval-every``).
+
 Shapes (B images, C categories, S = image_size / 8): input (B, 3, size, size) normalised;
-heatmap logits (B, C, S, S); log-size (B, 2, S, S).
+heatmap logits (B, C, S, S); log-size (B, 2, S, S); offset (B, 2, S, S) or None.
 """
 
 from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -33,9 +38,10 @@ STRIDE = 8
 
 
 class CenterHead(nn.Module):
-    """Top-down neck over ResNet-18 layer2/3/4 (128/256/512 ch) and the two CenterNet heads."""
+    """Top-down neck over ResNet-18 layer2/3/4 (128/256/512 ch) and the CenterNet heads: heatmap,
+    log box size and, with ``offset``, the centre's (x, y) position inside its cell."""
 
-    def __init__(self, num_classes: int, width: int = 128) -> None:
+    def __init__(self, num_classes: int, width: int = 128, offset: bool = False) -> None:
         super().__init__()
         self.lat2 = nn.Conv2d(128, width, 1)
         self.lat3 = nn.Conv2d(256, width, 1)
@@ -47,29 +53,37 @@ class CenterHead(nn.Module):
         # the ~99.9 % negative cells in the first steps.
         assert self.heat.bias is not None
         nn.init.constant_(self.heat.bias, -math.log((1 - 0.1) / 0.1))
+        # Built last, so that without it every other weight is initialised as before.
+        self.offset = nn.Conv2d(width, 2, 1) if offset else None
 
-    def forward(self, c2: Tensor, c3: Tensor, c4: Tensor) -> tuple[Tensor, Tensor]:
+    def neck(self, c2: Tensor, c3: Tensor, c4: Tensor) -> Tensor:
+        """The fused stride-8 feature map (B, width, G, G) that the heads read."""
         p = self.lat4(c4)
         p = self.lat3(c3) + F.interpolate(p, size=c3.shape[-2:], mode="nearest")
         p = self.lat2(c2) + F.interpolate(p, size=c2.shape[-2:], mode="nearest")
-        p = self.smooth(p)
-        return self.heat(p), self.size(p)
+        return self.smooth(p)  # type: ignore[no-any-return]
+
+    def forward(self, c2: Tensor, c3: Tensor, c4: Tensor) -> tuple[Tensor, Tensor, Tensor | None]:
+        p = self.neck(c2, c3, c4)
+        return self.heat(p), self.size(p), None if self.offset is None else self.offset(p)
 
 
 def center_targets(
     gt: GtBoxes, num_classes: int, width: int, height: int, grid: int, flip: bool = False
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Targets of one view on the ``grid`` x ``grid`` output (the image resized to a square).
 
     Returns ``heat`` (C, G, G) float32: per class, the max over its boxes of an axis-aligned
     Gaussian exp(-dx^2 / 2sx^2 - dy^2 / 2sy^2) around the box centre's cell, sx = max(0.5, w / 6)
     in cells (w the box width in cells; sy alike), exactly 1 at the centre cell;
     ``centers`` (K, 2) int64 (row, col) of each box's centre cell; ``log_size`` (K, 2) float32
-    log(w, h) in cells. ``flip`` mirrors the boxes, for a mirrored image.
+    log(w, h) in cells; ``offset`` (K, 2) float32 the centre's (x, y) inside its cell, in [0, 1].
+    ``flip`` mirrors the boxes, for a mirrored image.
     """
     heat = np.zeros((num_classes, grid, grid), dtype=np.float32)
     centers = np.zeros((len(gt.labels), 2), dtype=np.int64)
     log_size = np.zeros((len(gt.labels), 2), dtype=np.float32)
+    offset = np.zeros((len(gt.labels), 2), dtype=np.float32)
     sx_scale, sy_scale = grid / width, grid / height
     ys, xs = np.arange(grid, dtype=np.float32), np.arange(grid, dtype=np.float32)
     for k, (c, (x0, y0, x1, y1)) in enumerate(zip(gt.labels, gt.boxes, strict=True)):
@@ -86,7 +100,8 @@ def center_targets(
         heat[int(c)] = np.maximum(heat[int(c)], g)
         centers[k] = (i, j)
         log_size[k] = (math.log(max(w, 1e-2)), math.log(max(h, 1e-2)))
-    return heat, centers, log_size
+        offset[k] = (min(1.0, max(0.0, cx - j)), min(1.0, max(0.0, cy - i)))
+    return heat, centers, log_size, offset
 
 
 def focal_heat_loss(logits: Tensor, target: Tensor) -> Tensor:
@@ -104,6 +119,80 @@ def focal_heat_loss(logits: Tensor, target: Tensor) -> Tensor:
     return (pos_loss.sum() + neg_loss.sum()) / pos.sum().clamp(min=1.0)
 
 
+@torch.no_grad()
+def decode_centers(
+    heat: Tensor, size: Tensor, offset: Tensor | None, top_k: int = 100
+) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """The head's maps as detections, per image: CenterNet's decoding (a 3 x 3 max-pool keeps the
+    local peaks, then the top ``top_k`` (cell, class) pairs; no NMS).
+
+    heat (B, C, G, G) logits, size (B, 2, G, G) log (w, h) in cells, offset (B, 2, G, G) or None
+    (then the cell's middle). Returns per image ``(boxes (K, 4) xyxy, scores (K,), labels (K,))``
+    with boxes in cells of the grid: multiply by ``STRIDE`` for input pixels.
+    """
+    logits = heat.float()
+    # Peaks on the logits, not the probabilities: sigmoid saturates to ties at 1.0.
+    p = torch.sigmoid(logits) * (F.max_pool2d(logits, 3, stride=1, padding=1) == logits)
+    B, C, G, _ = p.shape
+    scores, idx = p.reshape(B, -1).topk(min(top_k, C * G * G))
+    labels, cell = idx // (G * G), idx % (G * G)
+    i, j = cell // G, cell % G
+    out = []
+    for b in range(B):
+        wh = size[b].float().exp()[:, i[b], j[b]].T  # (K, 2)
+        if offset is None:
+            d = torch.full_like(wh, 0.5)
+        else:
+            d = offset[b].float()[:, i[b], j[b]].T
+        cx, cy = j[b].float() + d[:, 0], i[b].float() + d[:, 1]
+        boxes = torch.stack(
+            [cx - wh[:, 0] / 2, cy - wh[:, 1] / 2, cx + wh[:, 0] / 2, cy + wh[:, 1] / 2], 1
+        )
+        out.append((boxes.numpy(), scores[b].numpy(), labels[b].numpy()))
+    return out
+
+
+@torch.no_grad()
+def score_centers(
+    model: ResNet18,
+    head: CenterHead,
+    items: list[tuple[Path, str]],
+    categories: list[str],
+    min_pixels: int,
+    image_size: int,
+    device: torch.device,
+    bf16: bool = False,
+    iou: float = 0.5,
+    batch_size: int = 32,
+) -> tuple[float, dict[str, float]]:
+    """mAP@``iou`` of the head as a detector (:func:`decode_centers`) on ``(scene dir, key)``
+    views, scored like the detectors (``cogrnav.perception.ap``): (mAP, AP per category that has
+    ground truth)."""
+    from cogrnav.perception.ap import ImageDetections, mean_average_precision
+
+    by_dir: dict[Path, list[str]] = {}
+    for d, k in items:
+        by_dir.setdefault(d, []).append(k)
+    records: list[ImageDetections] = []
+    for d, keys in by_dir.items():
+        with SceneImages(d) as s:
+            w, h = s.image_size()
+            scale = np.array([w, h, w, h], dtype=np.float32) * STRIDE / image_size
+            for i in range(0, len(keys), batch_size):
+                ks = keys[i : i + batch_size]
+                x = to_tensor([s.image(k) for k in ks], image_size).to(device)
+                with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16):
+                    c2 = model.layer2_features(x)
+                    c3 = model.layer3(c2)
+                    maps = head(c2, c3, model.layer4(c3))
+                for k, (b, sc, lb) in zip(ks, decode_centers(*maps), strict=True):
+                    gt = s.boxes(k, categories, min_pixels)
+                    records.append(ImageDetections(b * scale, sc, lb, gt.boxes, gt.labels))
+    m, ap, _ = mean_average_precision(records, len(categories), iou)
+    per = {c: round(float(a), 4) for c, a in zip(categories, ap, strict=True) if not math.isnan(a)}
+    return (0.0 if math.isnan(m) else round(float(m), 4)), per
+
+
 def pretrain_centers(
     scene_dirs: list[Path],
     categories: list[str],
@@ -118,6 +207,9 @@ def pretrain_centers(
     bf16: bool = False,
     warmup_steps: int = 100,
     size_weight: float = 0.1,
+    offset_weight: float = 0.0,
+    checkpoint_every: int = 0,
+    on_checkpoint: Callable[[int, ResNet18, CenterHead], None] | None = None,
 ) -> tuple[ResNet18, dict[str, Any]]:
     """Train a ResNet-18 from random weights on dense object centres in the given training views.
 
@@ -126,6 +218,11 @@ def pretrain_centers(
     log box size at the centre cells, with AdamW (``lr``, weight decay 1e-4), a linear warm-up
     of ``warmup_steps`` then cosine decay to 10 %, bf16 autocast when ``bf16``. Returns the
     ResNet-18 (eval mode, ``fc`` of width C left at its initial weights) and a provenance dict.
+
+    ``offset_weight > 0`` adds the offset head and its L1 loss (CenterNet's weight is 1).
+    ``on_checkpoint(step, resnet, head)`` is called after every ``checkpoint_every`` steps and
+    after the last step, with both in eval mode (they go back to training after it, except after
+    the last step).
     """
     if steps < 1:
         raise ValueError("pretrain_steps must be >= 1")
@@ -142,7 +239,7 @@ def pretrain_centers(
         if not items:
             raise ValueError(f"no views found in training scenes {[d.name for d in scene_dirs]}")
         model = ResNet18(num_classes=C).to(device)
-        head = CenterHead(C).to(device)
+        head = CenterHead(C, offset=offset_weight > 0).to(device)
         params = list(model.parameters()) + list(head.parameters())
         opt = torch.optim.AdamW(params, lr=lr, weight_decay=1e-4, foreach=True)
 
@@ -160,7 +257,7 @@ def pretrain_centers(
         for step in range(steps):
             idx = rng.integers(0, len(items), size=batch_size)
             flips = rng.random(batch_size) < 0.5
-            imgs, heats, cells, sizes, batch_of = [], [], [], [], []
+            imgs, heats, cells, sizes, offs, batch_of = [], [], [], [], [], []
             for b, (i, fl) in enumerate(zip(idx, flips, strict=True)):
                 si, key = items[int(i)]
                 im = scenes[si].image(key)
@@ -168,12 +265,13 @@ def pretrain_centers(
                     im = np.ascontiguousarray(im[:, ::-1])
                 imgs.append(im)
                 w, h = scenes[si].image_size()
-                hm, ctr, ls = center_targets(
+                hm, ctr, ls, off = center_targets(
                     scenes[si].boxes(key, categories, min_pixels), C, w, h, grid, bool(fl)
                 )
                 heats.append(hm)
                 cells.append(ctr)
                 sizes.append(ls)
+                offs.append(off)
                 batch_of.append(np.full(len(ctr), b, dtype=np.int64))
             x = to_tensor(imgs, image_size).to(device)
             target = torch.from_numpy(np.stack(heats)).to(device)
@@ -181,7 +279,7 @@ def pretrain_centers(
                 c2 = model.layer2_features(x)
                 c3 = model.layer3(c2)
                 c4 = model.layer4(c3)
-                heat, size = head(c2, c3, c4)
+                heat, size, offset = head(c2, c3, c4)
             lh = focal_heat_loss(heat, target)
             loss = lh
             ctr_all = np.concatenate(cells)
@@ -191,6 +289,10 @@ def pretrain_centers(
                 pred = size.float()[bi, :, ci[:, 0], ci[:, 1]]  # (K, 2)
                 ls_t = torch.from_numpy(np.concatenate(sizes)).to(device)
                 loss = loss + size_weight * F.l1_loss(pred, ls_t)
+                if offset is not None:
+                    pred_off = offset.float()[bi, :, ci[:, 0], ci[:, 1]]
+                    off_t = torch.from_numpy(np.concatenate(offs)).to(device)
+                    loss = loss + offset_weight * F.l1_loss(pred_off, off_t)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(params, 10.0)
@@ -203,6 +305,16 @@ def pretrain_centers(
                     f"resnet18 centres step {step + 1}/{steps} loss {np.mean(curve[-20:]):.4f} "
                     f"(heat {np.mean(heat_curve[-20:]):.4f}) {time.perf_counter() - t0:.0f} s"
                 )
+            last = step + 1 == steps
+            if on_checkpoint is not None and (
+                last or (checkpoint_every and (step + 1) % checkpoint_every == 0)
+            ):
+                model.eval()
+                head.eval()
+                on_checkpoint(step + 1, model, head)
+                if not last:
+                    model.train()
+                    head.train()
         model.eval()
     finally:
         for s in scenes:
@@ -212,4 +324,6 @@ def pretrain_centers(
         image_size, seed, device, curve, t0,
     )  # fmt: skip
     prov.update(warmup_steps=warmup_steps, size_weight=size_weight, bf16=bf16)
+    if offset_weight:
+        prov["offset_weight"] = offset_weight
     return model, prov

@@ -23,12 +23,16 @@ DEFAULT_SCORE_THRESHOLD = 0.1
 class DetrTrainConfig:
     """Size and optimisation of the DETR-family detector (``transformers``' DETR or RT-DETR)."""
 
-    arch: Literal["detr", "rt_detr"] = "detr"
+    arch: Literal["detr", "rt_detr", "centernet"] = "detr"
     """``detr``: ``DetrForObjectDetection`` (the paper's; Hungarian loss with a softmax no-object
     class). ``rt_detr``: ``RTDetrForObjectDetection`` (Zhao et al. 2024), the DETR family's
     fast-converging member: multi-scale ResNet-18 features (strides 8/16/32), queries initialised
     from the top-scoring encoder tokens, denoising queries and a varifocal (sigmoid) loss. It
-    reads pixels only."""
+    reads pixels only. ``centernet``: NOT a DETR: a dense CenterNet-style detector (per-class
+    centre heatmap, size and offset at stride 8 on a ResNet-18 trained from random weights;
+    :mod:`cogrnav.perception.centernet`), the best detector on 2 CPU cores. Its schedule uses
+    ``steps``, ``batch_size``, ``lr``, ``warmup_steps``, ``image_size``, ``train_bf16``, ``flip``
+    and the training-room fields; the transformer fields do not apply."""
 
     num_queries: int = 100
     """Object queries per image (DETR's N). The lineage's 22cls export keeps one query per class."""
@@ -306,9 +310,26 @@ _CPU_RTDETR = DetrTrainConfig(
     room_views=200,
 )
 
+# Not a DETR: the dense CenterNet-style detector (cogrnav.perception.centernet), the centre
+# pretraining's recipe with the offset head, on the same 80 training rooms as RT-DETR. 1,500
+# steps fit the 30-minute goal (22.8 min, test mAP 0.555); 2,000 gave 0.582 in 30.9 min
+# (docs/perception.md, "A dense CenterNet head").
+_CPU_CENTERNET = dataclasses.replace(
+    _CPU_RTDETR,
+    arch="centernet",
+    steps=1500,
+    lr=1e-3,
+    lr_backbone=1e-3,
+    dense_aux=0.0,
+)
+
 DETR_PRESETS: dict[tuple[str, str], DetrTrainConfig] = {
     ("quick", "detr"): _CPU_DETR,
     ("quick", "rt_detr"): _CPU_RTDETR,
+    ("quick", "centernet"): _CPU_CENTERNET,
+    ("smoke", "centernet"): dataclasses.replace(
+        _CPU_CENTERNET, steps=4, batch_size=2, image_size=64, log_every=0, rooms_per_type=0
+    ),
     ("smoke", "rt_detr"): dataclasses.replace(
         _CPU_RTDETR,
         steps=4,

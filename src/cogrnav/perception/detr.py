@@ -86,8 +86,12 @@ def build_detr(cfg: DetrTrainConfig, categories: list[str]) -> Any:
     ``detr``: ``DetrForObjectDetection`` on stage4 (512 ch, stride 32). ``rt_detr``:
     ``RTDetrForObjectDetection`` on ``cfg.levels`` (default stages 2-4: 128/256/512 ch, strides
     8/16/32). Built from configs only (``backbone_config`` = a local ResNetConfig); no hub
-    access.
+    access. ``centernet``: the dense, non-DETR detector of :mod:`cogrnav.perception.centernet`.
     """
+    if cfg.arch == "centernet":
+        from cogrnav.perception.centernet import build_centernet
+
+        return build_centernet(categories)
     labels: dict[str, Any] = dict(
         num_labels=len(categories),
         id2label=dict(enumerate(categories)),
@@ -142,7 +146,9 @@ def build_detr(cfg: DetrTrainConfig, categories: list[str]) -> Any:
     return DetrForObjectDetection(DetrConfig(**detr_kw))
 
 
-SIGMOID_MODELS = frozenset({"rt_detr", "rt_detr_v2", "deformable_detr", "conditional_detr"})
+SIGMOID_MODELS = frozenset(
+    {"rt_detr", "rt_detr_v2", "deformable_detr", "conditional_detr", "cogrnav_centernet"}
+)
 """transformers detectors trained with a focal/varifocal (per-class sigmoid) loss: their logits
 have C columns and no no-object class."""
 
@@ -830,6 +836,8 @@ def load_detr(weights_dir: Path, device: torch.device) -> tuple[Any, dict[str, A
     """(model in eval mode, provenance) from a folder written by :func:`save_detr` (local only)."""
     from transformers import AutoModelForObjectDetection
 
+    import cogrnav.perception.centernet  # noqa: F401  (registers arch="centernet" with Auto*)
+
     weights_dir = Path(weights_dir)
     prov_path = weights_dir / PROVENANCE_FILE
     if not prov_path.exists():
@@ -1150,7 +1158,7 @@ def train_or_reuse(
             f"({rooms['render_seconds']:.0f} s to render {rooms['rendered_now']} of them)"
         )
     centers: dict[str, Any] | None = None
-    if cfg.detr.centers_steps > 0:
+    if cfg.detr.centers_steps > 0 and cfg.detr.arch != "centernet":  # it refuses them below
         backbone_sd, centers = _centers_backbone(
             train_dirs, categories, min_px, cfg.detr, device, cfg.seed, log
         )
@@ -1159,10 +1167,19 @@ def train_or_reuse(
             f"detr: training on {what} for {cfg.detr.steps} steps "
             f"({cfg.detr.image_size}px, batch {cfg.detr.batch_size}, {device})"
         )
-    model, prov = train_detr(
-        train_dirs, categories, min_px, cfg.detr, device, cfg.seed, backbone_sd, log,
-        curve_dirs=[root / s for s in val],
-    )  # fmt: skip
+    if cfg.detr.arch == "centernet":
+        from cogrnav.perception.centernet import train_centernet
+
+        # From random weights, as measured: the dataset's ResNet-18 is not used.
+        model, prov = train_centernet(
+            train_dirs, categories, min_px, cfg.detr, device, cfg.seed, log,
+            curve_dirs=[root / s for s in val],
+        )  # fmt: skip
+    else:
+        model, prov = train_detr(
+            train_dirs, categories, min_px, cfg.detr, device, cfg.seed, backbone_sd, log,
+            curve_dirs=[root / s for s in val],
+        )  # fmt: skip
     if cfg.detr.rooms_per_type > 0 and not renders:
         prov["detector_rooms_ignored"] = f"generator {meta.get('generator')!r} cannot render"
     if centers is not None:

@@ -77,6 +77,10 @@ class BakeConfig:
     """Also run the perception stages (ResNet-18 features, detections)."""
     detector: Literal["oracle", "detr"] | None = None
     """Detections from ground truth (oracle, labelled as such) or a trained DETR; preset's default."""
+    detector_arch: Literal["detr", "rt_detr", "centernet"] | None = None
+    """With ``--detector detr``: the learned detector's family instead of the preset's (quick:
+    ``rt_detr``); ``centernet`` is the dense, non-DETR detector, the best on 2 CPU cores
+    (``DetrTrainConfig.arch``)."""
     resnet_weights: Path | None = None
     """A torchvision ResNet-18 state dict (ImageNet); without it the backbone is pretrained on the
     baked training scenes."""
@@ -359,10 +363,13 @@ def stage_fingerprint(cfg: BakeConfig, stage: str, size: int) -> dict[str, Any]:
         }
     if stage == "detr":
         det = cfg.detector or PRESETS[cfg.preset].detector
-        return {
+        req = {
             "detector": det,
             "perception_preset": PRESETS[cfg.preset].perception_preset if det == "detr" else None,
         }
+        if cfg.detector_arch is not None:  # only when set: earlier bakes keep their request
+            req["detector_arch"] = cfg.detector_arch
+        return req
     return {}
 
 
@@ -506,6 +513,18 @@ def make_stages(cfg: BakeConfig, size: int, world: WorldConfig) -> list[Stage]:
 
         pcfg = PerceptionConfig.preset(PRESETS[cfg.preset].perception_preset)
         pcfg.detector = cfg.detector or PRESETS[cfg.preset].detector  # type: ignore[assignment]
+        if cfg.detector_arch is not None:
+            from cogrnav.errors import UsageError
+
+            if pcfg.detector != "detr":
+                raise UsageError(
+                    f"--detector-arch {cfg.detector_arch} chooses the learned detector: add "
+                    "--detector detr (this bake's detector is the oracle)"
+                )
+            try:
+                pcfg.with_arch(PRESETS[cfg.preset].perception_preset, cfg.detector_arch)
+            except ValueError as e:
+                raise UsageError(f"--detector-arch: {e}") from e
         if cfg.resnet_weights is not None:
             pcfg.resnet_weights = cfg.resnet_weights
         pcfg.progress = pcfg.progress and cfg.progress

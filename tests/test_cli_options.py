@@ -184,3 +184,16 @@ def test_bake_quiet_hides_the_status_line(
     assert main([*base, "--out", str(tmp_path / "b"), "--quiet"]) == 0
     cap = capsys.readouterr()
     assert "baked" not in cap.err + cap.out and (tmp_path / "b" / "dataset.json").is_file()
+
+
+def test_python_dash_m_cogrnav_is_the_cli() -> None:
+    import subprocess
+    import sys
+
+    from cogrnav import __version__
+
+    out = subprocess.run(
+        [sys.executable, "-m", "cogrnav", "--version"], capture_output=True, text=True, timeout=120
+    )
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == __version__

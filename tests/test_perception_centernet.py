@@ -15,7 +15,10 @@ import torch
 
 from cogrnav.perception.centernet import (
     NOT_A_PEAK,
+    PRIOR_FLOOR,
     build_centernet,
+    build_centernet_detr,
+    set_loss_fn,
     train_centernet,
 )
 from cogrnav.perception.centers import STRIDE, decode_centers
@@ -100,16 +103,17 @@ def test_save_and_reload_through_the_auto_classes(tmp_path: Path) -> None:
     torch.testing.assert_close(a.pred_boxes, b.pred_boxes)
 
 
-def _cfg() -> PerceptionConfig:
+def _cfg(arch: str = "centernet") -> PerceptionConfig:
     cfg = PerceptionConfig.preset("smoke")
     cfg.detector = "detr"
-    cfg.with_arch("smoke", "centernet")
+    cfg.with_arch("smoke", arch)
     cfg.bf16 = "off"
     cfg.detr = dataclasses.replace(cfg.detr, train_bf16=False, steps=30, batch_size=4)
     return cfg
 
 
-def test_train_or_reuse_trains_evaluates_and_exports_a_centernet(tmp_path: Path) -> None:
+@pytest.mark.parametrize("arch", ["centernet", "centernet_detr"])
+def test_train_or_reuse_trains_evaluates_and_exports_a_centernet(arch: str, tmp_path: Path) -> None:
     from cogrnav.cli import main as cogrnav_main
     from cogrnav.perception.detr import train_or_reuse
     from cogrnav.perception.stages import DETECTION_FILE, make_stages
@@ -118,12 +122,15 @@ def test_train_or_reuse_trains_evaluates_and_exports_a_centernet(tmp_path: Path)
     make_toy_dataset(root, SPLITS, views_per_scene=6, size=64, seed=2)
     meta = json.loads((root / "dataset.json").read_text())
     scenes = [s for v in SPLITS.values() for s in v]
-    cfg = _cfg()
+    cfg = _cfg(arch)
     meta["stages"]["resnet18"] = make_stages(cfg)[0].prepare(root, meta, scenes)
     cfg.detr = dataclasses.replace(cfg.detr, curve_every=15, curve_views=6)
     prov = train_or_reuse(root, meta, None, cfg, None)
-    assert prov["arch"] == "centernet" and prov["backbone_init"].startswith("random")
+    assert prov["arch"] == arch and prov["backbone_init"].startswith("random")
     assert [r["step"] for r in prov["map_curve"]] == [15, 30]
+    if arch == "centernet_detr":  # the first stage is scored beside the set predictions
+        assert all(0 <= r["dense_mAP@0.5"] <= 1 for r in prov["map_curve"])
+        assert len(prov["set_loss_curve"]) == 30 and "DETR decoder" in prov["implementation"]
     assert set(prov["eval"]) == {"val", "test"} and 0 <= prov["eval"]["test"]["mAP@0.5"] <= 1
     assert prov["loss_last"] < prov["loss_first"]
     assert "thresholds" in prov  # chosen on val, as for RT-DETR
@@ -136,7 +143,7 @@ def test_train_or_reuse_trains_evaluates_and_exports_a_centernet(tmp_path: Path)
         assert g["features"].shape == (len(meta["categories"]), 256)  # one row per class
         assert g["labels"][()].tolist() == list(range(len(meta["categories"])))
     saved = json.loads((root / "dataset.json").read_text())["stages"]["detr"]
-    assert saved["arch"] == "centernet"
+    assert saved["arch"] == arch
 
 
 @pytest.mark.parametrize("field", ["dense_aux", "centers_steps", "zoom"])
@@ -162,3 +169,73 @@ def test_bake_detector_arch_switches_the_learned_detector_and_its_fingerprint(
     assert det.cfg.detr.arch == "centernet"
     with pytest.raises(UsageError, match="--detector detr"):
         make_stages(dataclasses.replace(cn, detector="oracle"), 64, WorldConfig())
+
+
+def _two_stage() -> torch.nn.Module:
+    torch.manual_seed(0)
+    m = build_centernet_detr(CATS).eval()
+    with torch.no_grad():
+        for p in m.head.parameters():
+            p.add_(0.3 * torch.randn_like(p))
+    return m
+
+
+def test_an_untrained_decoder_returns_the_dense_stages_top_peaks() -> None:
+    m = _two_stage()
+    dense = build_centernet(CATS).eval()
+    dense.load_state_dict(m.state_dict(), strict=False)  # the same trunk and heads
+    x = torch.randn(2, 3, 64, 64)
+    with torch.no_grad():
+        out, ref = m(pixel_values=x), dense(pixel_values=x)
+    K = m.config.num_queries
+    assert out.logits.shape == (2, K, len(CATS)) and out.pred_boxes.shape == (2, K, 4)
+    assert out.last_hidden_state.shape == (2, K, 256)
+    assert uses_sigmoid(m)
+    # The K queries are the K cells with the highest peak, carrying the dense logits and boxes
+    # (the decoder's corrections start at zero); non-peaks sit at the floor, not at NOT_A_PEAK.
+    cell = ref.logits.amax(-1).topk(K, dim=1).indices
+    want = ref.logits.gather(1, cell[..., None].expand(-1, -1, len(CATS)))
+    torch.testing.assert_close(out.logits, want.clamp(min=PRIOR_FLOOR))
+    boxes = ref.pred_boxes.gather(1, cell[..., None].expand(-1, -1, 4)).clamp(1e-4, 1 - 1e-4)
+    torch.testing.assert_close(out.pred_boxes, boxes, atol=1e-5, rtol=1e-4)
+    with pytest.raises(ValueError, match="centernet_detr"):
+        m(pixel_values=x, labels=[{}])
+
+
+def test_the_set_loss_prefers_the_right_boxes_and_trains_decoder_and_trunk() -> None:
+    m = _two_stage().train()
+    loss = set_loss_fn(len(CATS))
+    t = [
+        {"class_labels": torch.tensor([1, 3]), "boxes": torch.tensor([[0.3, 0.3, 0.2, 0.2], [0.7, 0.6, 0.3, 0.4]])},
+        {"class_labels": torch.tensor([], dtype=torch.int64), "boxes": torch.zeros(0, 4)},
+    ]  # fmt: skip
+    logits = torch.full((2, 4, len(CATS)), -5.0)
+    boxes = torch.full((2, 4, 4), 0.5)
+    good_l, good_b = logits.clone(), boxes.clone()
+    good_l[0, 0, 1] = good_l[0, 2, 3] = 5.0
+    good_b[0, 0], good_b[0, 2] = t[0]["boxes"]
+    assert float(loss(good_l, good_b, t)) < float(loss(logits, boxes, t))
+    x = torch.randn(2, 3, 64, 64)
+    with torch.no_grad():  # as after a first step: zero corrections pass no gradient back
+        m.decoder.class_delta.weight.normal_(0, 0.1)
+    p, c2, maps = m.maps(x)
+    lo, bo, _ = m.decoder(p, c2, *maps)
+    loss(lo, bo, t).backward()
+    assert m.decoder.class_delta.weight.grad.abs().sum() > 0
+    # The trunk gets the set loss through the queries' content and the memory ...
+    assert any(q.grad is not None and q.grad.abs().sum() > 0 for q in m.resnet.parameters())
+    # ... but not the dense heads: their outputs enter the decoder detached.
+    assert all(q.grad is None or q.grad.abs().sum() == 0 for q in m.head.heat.parameters())
+
+
+def test_a_two_stage_detector_saves_and_reloads_through_auto(tmp_path: Path) -> None:
+    m = _two_stage()
+    save_detr(m, tmp_path / "det", {"arch": "centernet_detr", "config": {"image_size": 64}})
+    assert json.loads((tmp_path / "det" / "config.json").read_text())["model_type"] == (
+        "cogrnav_centernet_detr"
+    )
+    again, prov = load_detr(tmp_path / "det", torch.device("cpu"))
+    assert type(again).__name__ == "CenterNetDetrForObjectDetection"
+    x = torch.randn(1, 3, 64, 64)
+    with torch.no_grad():
+        torch.testing.assert_close(again(pixel_values=x).logits, m(pixel_values=x).logits)

@@ -98,9 +98,10 @@ class RunConfig:
     """Detections of the baked dataset: ``oracle`` (ground-truth boxes, labelled
     ``oracle-detection``; smoke's and quick's default) or ``detr`` (the preset's learned
     detector, trained on the training rooms inside the bake: RT-DETR for quick)."""
-    detector_arch: Literal["detr", "rt_detr", "centernet"] | None = None
+    detector_arch: Literal["detr", "rt_detr", "centernet", "centernet_detr"] | None = None
     """With ``--detector detr``: the learned detector's family instead of the preset's;
-    ``centernet`` is the dense, non-DETR detector, the best on 2 CPU cores."""
+    ``centernet`` is the dense, non-DETR detector, the best on 2 CPU cores,
+    ``centernet_detr`` a two-stage DETR on its peaks."""
     shift: str | None = None
     """Placement shift of the TEST scenes (cogrnav.scenes.SHIFTS), e.g. fig1."""
     split_scheme: Literal["contiguous", "odd_even"] = "contiguous"

@@ -36,6 +36,11 @@ from cogrnav.perception.resnet import ResNet18, pretrain_provenance
 STRIDE = 8
 """Output stride of the heatmap: layer2's, RT-DETR's finest level."""
 
+ExtraLoss = Callable[
+    [Tensor, Tensor, tuple[Tensor, Tensor, Tensor | None], list[dict[str, Tensor]]], Tensor
+]
+"""``extra_loss(p, c2, (heat, size, offset), targets) -> loss`` of :func:`pretrain_centers`."""
+
 
 class CenterHead(nn.Module):
     """Top-down neck over ResNet-18 layer2/3/4 (128/256/512 ch) and the CenterNet heads: heatmap,
@@ -63,9 +68,12 @@ class CenterHead(nn.Module):
         p = self.lat2(c2) + F.interpolate(p, size=c2.shape[-2:], mode="nearest")
         return self.smooth(p)  # type: ignore[no-any-return]
 
-    def forward(self, c2: Tensor, c3: Tensor, c4: Tensor) -> tuple[Tensor, Tensor, Tensor | None]:
-        p = self.neck(c2, c3, c4)
+    def heads(self, p: Tensor) -> tuple[Tensor, Tensor, Tensor | None]:
+        """(heatmap logits, log size, offset or None) of the neck's map ``p``."""
         return self.heat(p), self.size(p), None if self.offset is None else self.offset(p)
+
+    def forward(self, c2: Tensor, c3: Tensor, c4: Tensor) -> tuple[Tensor, Tensor, Tensor | None]:
+        return self.heads(self.neck(c2, c3, c4))
 
 
 def center_targets(
@@ -210,6 +218,9 @@ def pretrain_centers(
     offset_weight: float = 0.0,
     checkpoint_every: int = 0,
     on_checkpoint: Callable[[int, ResNet18, CenterHead], None] | None = None,
+    extra: nn.Module | None = None,
+    extra_lr: float = 0.0,
+    extra_loss: ExtraLoss | None = None,
 ) -> tuple[ResNet18, dict[str, Any]]:
     """Train a ResNet-18 from random weights on dense object centres in the given training views.
 
@@ -223,6 +234,12 @@ def pretrain_centers(
     ``on_checkpoint(step, resnet, head)`` is called after every ``checkpoint_every`` steps and
     after the last step, with both in eval mode (they go back to training after it, except after
     the last step).
+
+    ``extra`` (a module trained with them at ``extra_lr``, e.g. the DETR decoder of
+    ``arch='centernet_detr'``) adds ``extra_loss(p, c2, maps, targets)`` to every step's loss:
+    ``p`` the neck's map (B, W, G, G), ``c2`` layer2's (B, 128, G, G), ``maps`` the head's three
+    outputs and ``targets`` per image ``{"class_labels": (K,), "boxes": (K, 4) cxcywh in [0, 1]}``
+    of the (possibly mirrored) view, transformers' DETR target format.
     """
     if steps < 1:
         raise ValueError("pretrain_steps must be >= 1")
@@ -241,7 +258,14 @@ def pretrain_centers(
         model = ResNet18(num_classes=C).to(device)
         head = CenterHead(C, offset=offset_weight > 0).to(device)
         params = list(model.parameters()) + list(head.parameters())
-        opt = torch.optim.AdamW(params, lr=lr, weight_decay=1e-4, foreach=True)
+        groups: list[dict[str, Any]] = [{"params": params, "lr": lr}]
+        if extra is not None:
+            if extra_loss is None:
+                raise ValueError("pretrain_centers: extra needs extra_loss")
+            groups.append({"params": list(extra.parameters()), "lr": extra_lr})
+            params = params + groups[1]["params"]
+            extra.train()
+        opt = torch.optim.AdamW(groups, lr=lr, weight_decay=1e-4, foreach=True)
 
         def lr_at(step: int) -> float:
             if step < warmup_steps:
@@ -252,12 +276,14 @@ def pretrain_centers(
         sched = torch.optim.lr_scheduler.LambdaLR(opt, lr_at)
         curve: list[float] = []
         heat_curve: list[float] = []
+        extra_curve: list[float] = []
         model.train()
         head.train()
         for step in range(steps):
             idx = rng.integers(0, len(items), size=batch_size)
             flips = rng.random(batch_size) < 0.5
             imgs, heats, cells, sizes, offs, batch_of = [], [], [], [], [], []
+            targets: list[dict[str, Tensor]] = []
             for b, (i, fl) in enumerate(zip(idx, flips, strict=True)):
                 si, key = items[int(i)]
                 im = scenes[si].image(key)
@@ -265,9 +291,10 @@ def pretrain_centers(
                     im = np.ascontiguousarray(im[:, ::-1])
                 imgs.append(im)
                 w, h = scenes[si].image_size()
-                hm, ctr, ls, off = center_targets(
-                    scenes[si].boxes(key, categories, min_pixels), C, w, h, grid, bool(fl)
-                )
+                gt = scenes[si].boxes(key, categories, min_pixels)
+                hm, ctr, ls, off = center_targets(gt, C, w, h, grid, bool(fl))
+                if extra is not None:
+                    targets.append(_detr_target(gt, w, h, bool(fl), device))
                 heats.append(hm)
                 cells.append(ctr)
                 sizes.append(ls)
@@ -279,9 +306,15 @@ def pretrain_centers(
                 c2 = model.layer2_features(x)
                 c3 = model.layer3(c2)
                 c4 = model.layer4(c3)
-                heat, size, offset = head(c2, c3, c4)
+                p = head.neck(c2, c3, c4)
+                heat, size, offset = head.heads(p)
             lh = focal_heat_loss(heat, target)
             loss = lh
+            if extra_loss is not None and extra is not None:
+                with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16):
+                    lx = extra_loss(p, c2, (heat, size, offset), targets)
+                loss = loss + lx
+                extra_curve.append(float(lx.detach()))
             ctr_all = np.concatenate(cells)
             if len(ctr_all):
                 bi = torch.from_numpy(np.concatenate(batch_of)).to(device)
@@ -301,9 +334,11 @@ def pretrain_centers(
             curve.append(float(loss.detach()))
             heat_curve.append(float(lh.detach()))
             if log is not None and (step + 1) % max(1, steps // 20) == 0:
+                more = f", set {np.mean(extra_curve[-20:]):.4f}" if extra_curve else ""
                 log(
                     f"resnet18 centres step {step + 1}/{steps} loss {np.mean(curve[-20:]):.4f} "
-                    f"(heat {np.mean(heat_curve[-20:]):.4f}) {time.perf_counter() - t0:.0f} s"
+                    f"(heat {np.mean(heat_curve[-20:]):.4f}{more}) "
+                    f"{time.perf_counter() - t0:.0f} s"
                 )
             last = step + 1 == steps
             if on_checkpoint is not None and (
@@ -311,11 +346,17 @@ def pretrain_centers(
             ):
                 model.eval()
                 head.eval()
+                if extra is not None:
+                    extra.eval()
                 on_checkpoint(step + 1, model, head)
                 if not last:
                     model.train()
                     head.train()
+                    if extra is not None:
+                        extra.train()
         model.eval()
+        if extra is not None:
+            extra.eval()
     finally:
         for s in scenes:
             s.close()
@@ -326,4 +367,24 @@ def pretrain_centers(
     prov.update(warmup_steps=warmup_steps, size_weight=size_weight, bf16=bf16)
     if offset_weight:
         prov["offset_weight"] = offset_weight
+    if extra_curve:
+        prov["extra_lr"] = extra_lr
+        every = max(1, len(extra_curve) // 100)
+        prov["extra_loss_curve"] = [round(v, 5) for v in extra_curve[::every]]
     return model, prov
+
+
+def _detr_target(gt: GtBoxes, width: int, height: int, flip: bool, device: torch.device) -> dict:
+    """One view's boxes in transformers' DETR target format (cxcywh in [0, 1]), mirrored with
+    the image when ``flip``."""
+    b = np.asarray(gt.boxes, dtype=np.float32).reshape(-1, 4)
+    x0, y0, x1, y1 = b[:, 0], b[:, 1], b[:, 2], b[:, 3]
+    if flip:
+        x0, x1 = width - x1, width - x0
+    boxes = np.stack(
+        [(x0 + x1) / 2 / width, (y0 + y1) / 2 / height, (x1 - x0) / width, (y1 - y0) / height], 1
+    )
+    return {
+        "class_labels": torch.as_tensor(np.asarray(gt.labels, dtype=np.int64), device=device),
+        "boxes": torch.from_numpy(np.ascontiguousarray(boxes, dtype=np.float32)).to(device),
+    }

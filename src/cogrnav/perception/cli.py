@@ -51,10 +51,11 @@ class Train:
     preset: Literal["smoke", "quick", "paper"] = "quick"
     """Detector size + schedule preset: smoke (seconds), quick (CPU minutes; RT-DETR), paper
     (GPU; the paper's DETR)."""
-    arch: Literal["detr", "rt_detr", "centernet"] | None = None
+    arch: Literal["detr", "rt_detr", "centernet", "centernet_detr"] | None = None
     """Override the preset's detector family: ``detr`` (quick: the DETR on stored maps),
-    ``rt_detr`` (quick's default) or ``centernet`` (not a DETR: a dense CenterNet-style detector,
-    the best on 2 CPU cores; see ``DetrTrainConfig.arch``)."""
+    ``rt_detr`` (quick's default), ``centernet`` (not a DETR: a dense CenterNet-style detector,
+    the best on 2 CPU cores) or ``centernet_detr`` (a two-stage DETR whose queries are the
+    CenterNet's peaks); see ``DetrTrainConfig.arch``."""
     curve_every: int | None = None
     """Measure val mAP@0.5 every this many steps (on a fixed 400-view subset) into the
     provenance's ``map_curve`` (0 = never)."""

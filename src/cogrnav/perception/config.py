@@ -23,7 +23,7 @@ DEFAULT_SCORE_THRESHOLD = 0.1
 class DetrTrainConfig:
     """Size and optimisation of the DETR-family detector (``transformers``' DETR or RT-DETR)."""
 
-    arch: Literal["detr", "rt_detr", "centernet"] = "detr"
+    arch: Literal["detr", "rt_detr", "centernet", "centernet_detr"] = "detr"
     """``detr``: ``DetrForObjectDetection`` (the paper's; Hungarian loss with a softmax no-object
     class). ``rt_detr``: ``RTDetrForObjectDetection`` (Zhao et al. 2024), the DETR family's
     fast-converging member: multi-scale ResNet-18 features (strides 8/16/32), queries initialised
@@ -32,7 +32,12 @@ class DetrTrainConfig:
     centre heatmap, size and offset at stride 8 on a ResNet-18 trained from random weights;
     :mod:`cogrnav.perception.centernet`), the best detector on 2 CPU cores. Its schedule uses
     ``steps``, ``batch_size``, ``lr``, ``warmup_steps``, ``image_size``, ``train_bf16``, ``flip``
-    and the training-room fields; the transformer fields do not apply."""
+    and the training-room fields; the transformer fields do not apply. ``centernet_detr``: a
+    two-stage DETR on that dense stage (Efficient-DETR-style): the same trunk and heads, plus a
+    DETR decoder (``decoder_layers``, ``attention_heads``, ``ffn_dim``) over the
+    ``num_queries`` highest heatmap peaks, trained with DETR's one-to-one set loss; its
+    detections are the decoder's set predictions. ``lr`` is the decoder's, ``lr_backbone`` the
+    trunk's and dense heads'."""
 
     num_queries: int = 100
     """Object queries per image (DETR's N). The lineage's 22cls export keeps one query per class."""
@@ -323,12 +328,30 @@ _CPU_CENTERNET = dataclasses.replace(
     dense_aux=0.0,
 )
 
+# The DETR family on the dense stage above: the same trunk, heads, rooms and schedule, plus a
+# 2-layer DETR decoder over the top-50 heatmap peaks trained with the set loss (Efficient-DETR-
+# style two-stage; cogrnav.perception.centernet.ProposalDecoder), at RT-DETR's transformer lr.
+_CPU_CENTERNET_DETR = dataclasses.replace(
+    _CPU_CENTERNET,
+    arch="centernet_detr",
+    lr=4e-4,
+    lr_backbone=1e-3,
+    num_queries=50,
+    decoder_layers=2,
+    attention_heads=4,
+    ffn_dim=512,
+)
+
 DETR_PRESETS: dict[tuple[str, str], DetrTrainConfig] = {
     ("quick", "detr"): _CPU_DETR,
     ("quick", "rt_detr"): _CPU_RTDETR,
     ("quick", "centernet"): _CPU_CENTERNET,
     ("smoke", "centernet"): dataclasses.replace(
         _CPU_CENTERNET, steps=4, batch_size=2, image_size=64, log_every=0, rooms_per_type=0
+    ),
+    ("quick", "centernet_detr"): _CPU_CENTERNET_DETR,
+    ("smoke", "centernet_detr"): dataclasses.replace(
+        _CPU_CENTERNET_DETR, steps=4, batch_size=2, image_size=64, log_every=0, rooms_per_type=0
     ),
     ("smoke", "rt_detr"): dataclasses.replace(
         _CPU_RTDETR,

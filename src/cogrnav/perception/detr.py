@@ -92,6 +92,10 @@ def build_detr(cfg: DetrTrainConfig, categories: list[str]) -> Any:
         from cogrnav.perception.centernet import build_centernet
 
         return build_centernet(categories)
+    if cfg.arch == "centernet_detr":
+        from cogrnav.perception.centernet import build_centernet_detr
+
+        return build_centernet_detr(categories, cfg)
     labels: dict[str, Any] = dict(
         num_labels=len(categories),
         id2label=dict(enumerate(categories)),
@@ -147,7 +151,14 @@ def build_detr(cfg: DetrTrainConfig, categories: list[str]) -> Any:
 
 
 SIGMOID_MODELS = frozenset(
-    {"rt_detr", "rt_detr_v2", "deformable_detr", "conditional_detr", "cogrnav_centernet"}
+    {
+        "rt_detr",
+        "rt_detr_v2",
+        "deformable_detr",
+        "conditional_detr",
+        "cogrnav_centernet",
+        "cogrnav_centernet_detr",
+    }
 )
 """transformers detectors trained with a focal/varifocal (per-class sigmoid) loss: their logits
 have C columns and no no-object class."""
@@ -1158,7 +1169,8 @@ def train_or_reuse(
             f"({rooms['render_seconds']:.0f} s to render {rooms['rendered_now']} of them)"
         )
     centers: dict[str, Any] | None = None
-    if cfg.detr.centers_steps > 0 and cfg.detr.arch != "centernet":  # it refuses them below
+    dense = cfg.detr.arch in ("centernet", "centernet_detr")
+    if cfg.detr.centers_steps > 0 and not dense:  # the dense archs refuse them below
         backbone_sd, centers = _centers_backbone(
             train_dirs, categories, min_px, cfg.detr, device, cfg.seed, log
         )
@@ -1167,7 +1179,7 @@ def train_or_reuse(
             f"detr: training on {what} for {cfg.detr.steps} steps "
             f"({cfg.detr.image_size}px, batch {cfg.detr.batch_size}, {device})"
         )
-    if cfg.detr.arch == "centernet":
+    if dense:
         from cogrnav.perception.centernet import train_centernet
 
         # From random weights, as measured: the dataset's ResNet-18 is not used.

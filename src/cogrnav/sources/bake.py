@@ -77,9 +77,10 @@ class BakeConfig:
     """Also run the perception stages (ResNet-18 features, detections)."""
     detector: Literal["oracle", "detr"] | None = None
     """Detections from ground truth (oracle, labelled as such) or a trained DETR; preset's default."""
-    detector_arch: Literal["detr", "rt_detr", "centernet"] | None = None
+    detector_arch: Literal["detr", "rt_detr", "centernet", "centernet_detr"] | None = None
     """With ``--detector detr``: the learned detector's family instead of the preset's (quick:
-    ``rt_detr``); ``centernet`` is the dense, non-DETR detector, the best on 2 CPU cores
+    ``rt_detr``); ``centernet`` is the dense, non-DETR detector, the best on 2 CPU cores,
+    ``centernet_detr`` a two-stage DETR on its peaks
     (``DetrTrainConfig.arch``)."""
     resnet_weights: Path | None = None
     """A torchvision ResNet-18 state dict (ImageNet); without it the backbone is pretrained on the

@@ -105,7 +105,7 @@ def learned_detection_commands() -> list[str]:
 
 
 @pytest.mark.slow  # the longest test: `pytest -m slow` runs it, and `.ci/run` runs that too
-@pytest.mark.timeout(1200)  # three bakes' detections and three runs; 600 s is the suite's limit
+@pytest.mark.timeout(1500)  # four detectors' detections and four runs; 600 s is the suite's limit
 def test_readme_learned_detection_commands_run(
     smoke_root: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -135,6 +135,13 @@ def test_readme_learned_detection_commands_run(
         ),
     )
     monkeypatch.setitem(
+        perception_config.DETR_PRESETS,
+        ("quick", "centernet_detr"),
+        dataclasses.replace(
+            perception_config.DETR_PRESETS[("smoke", "centernet_detr")], train_bf16=False
+        ),
+    )
+    monkeypatch.setitem(
         perception_config.PRESETS,
         "quick",
         dataclasses.replace(perception_config.PRESETS["quick"], detr=small_detr),
@@ -146,6 +153,8 @@ def test_readme_learned_detection_commands_run(
         ["cogrnav", "detector"], ["cogrnav", "run"],
         ["mkdir", "-p"], ["cp", "-al"], ["rm", "-r"], ["cogrnav", "detector"],
         ["mkdir", "-p"], ["cp", "-r"], ["cogrnav", "detector"], ["cogrnav", "run"],
+        ["mkdir", "-p"], ["cp", "-al"], ["rm", "-r"], ["cogrnav", "detector"],
+        ["mkdir", "-p"], ["cp", "-al"], ["cogrnav", "detector"], ["cogrnav", "run"],
     ]  # fmt: skip
     for cmd in cmds:
         words = shlex.split(cmd)
@@ -177,3 +186,11 @@ def test_readme_learned_detection_commands_run(
     assert json.loads(Path("runs/cn15/data/weights/detr/config.json").read_text())[
         "model_type"
     ] == ("cogrnav_centernet")
+    two = json.loads(Path("runs/quickcnd/data/dataset.json").read_text())["stages"]["detr"]
+    assert two["label"] == "detr" and two["arch"] == "centernet_detr"
+    assert (
+        "detections: learned centernet_detr" in Path("runs/quickcnd/report/report.md").read_text()
+    )
+    assert json.loads(Path("runs/cnd/data/weights/detr/config.json").read_text())["model_type"] == (
+        "cogrnav_centernet_detr"
+    )

@@ -239,3 +239,53 @@ def test_a_two_stage_detector_saves_and_reloads_through_auto(tmp_path: Path) -> 
     x = torch.randn(1, 3, 64, 64)
     with torch.no_grad():
         torch.testing.assert_close(again(pixel_values=x).logits, m(pixel_values=x).logits)
+
+
+def test_channels_last_training_matches_the_contiguous_one(tmp_path: Path) -> None:
+    """``DetrTrainConfig.channels_last``: the same steps up to float rounding, and the trained
+    modules come back contiguous (saved files and the one-pass trunk do not depend on it)."""
+    from cogrnav.perception.centers import pretrain_centers
+
+    make_toy_dataset(tmp_path, SPLITS, views_per_scene=4, size=64, seed=5)
+    dirs = [tmp_path / s for s in SPLITS["train"]]
+    cats = json.loads((tmp_path / "dataset.json").read_text())["categories"]
+    runs = [
+        pretrain_centers(
+            dirs,
+            cats,
+            1,
+            2,
+            2,
+            1e-3,
+            64,
+            0,
+            torch.device("cpu"),
+            warmup_steps=1,
+            offset_weight=1.0,
+            channels_last=cl,
+        )  # fmt: skip
+        for cl in (False, True)
+    ]
+    (m0, p0), (m1, p1) = runs
+    assert "channels_last" not in p0 and p1["channels_last"] is True
+    # The same forward from the same initial weights; after that, AdamW's normalised steps
+    # amplify the rounding (about 1e-5 of the loss after one step here, 2e-3 after two).
+    a0, a1 = p0["loss_curve"], p1["loss_curve"]
+    np.testing.assert_allclose(a0[0], a1[0], rtol=1e-5)
+    np.testing.assert_allclose(a0[1], a1[1], rtol=1e-3)
+    for (k, a), b in zip(m0.state_dict().items(), m1.state_dict().values(), strict=True):
+        assert b.is_contiguous(), k
+        torch.testing.assert_close(a, b, rtol=0, atol=5e-3)  # AdamW moves each by <= ~2 lr
+
+
+def test_channels_last_is_refused_for_the_transformer_detectors(tmp_path: Path) -> None:
+    from cogrnav.perception.detr import train_or_reuse
+
+    root = tmp_path / "data"
+    make_toy_dataset(root, SPLITS, views_per_scene=2, size=64, seed=6)
+    meta = json.loads((root / "dataset.json").read_text())
+    cfg = _cfg()
+    cfg.with_arch("smoke", "rt_detr")
+    cfg.detr = dataclasses.replace(cfg.detr, channels_last=True)
+    with pytest.raises(ValueError, match="channels_last is for the dense archs"):
+        train_or_reuse(root, meta, None, cfg, None)

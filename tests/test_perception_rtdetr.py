@@ -207,7 +207,7 @@ def test_run_detector_flag_reaches_the_bake(
 
     readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
     lines = [ln for ln in readme.splitlines() if "cogrnav run" in ln and "--detector detr" in ln]
-    assert len(lines) == 2, lines  # the preset's RT-DETR, and the CenterNet
+    assert len(lines) == 3, lines  # the preset's RT-DETR, the CenterNet, and it in one pass
     seen: list[Any] = []
 
     class Stop(Exception):
@@ -225,7 +225,8 @@ def test_run_detector_flag_reaches_the_bake(
         with pytest.raises(Stop):
             cogrnav_main(words[1:])
         assert seen[-1].detector == "detr" and seen[-1].preset == "quick"
-    assert [c.detector_arch for c in seen] == [None, "centernet"]
+    assert [c.detector_arch for c in seen] == [None, "centernet", "centernet"]
+    assert [c.features for c in seen] == ["resnet18", "resnet18", "detector"]
     with pytest.raises(Stop):
         cogrnav_main(["run", "--preset", "quick", "--out", str(tmp_path / "q")])
     assert seen[-1].detector is None  # the preset's own: oracle

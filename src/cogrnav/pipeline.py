@@ -102,6 +102,11 @@ class RunConfig:
     """With ``--detector detr``: the learned detector's family instead of the preset's;
     ``centernet`` is the dense, non-DETR detector, the best on 2 CPU cores,
     ``centernet_detr`` a two-stage DETR on its peaks."""
+    features: Literal["resnet18", "detector"] = "resnet18"
+    """The agent's ResNet-18 maps: ``resnet18`` = the dataset's own backbone (self-pretrained);
+    ``detector`` = the trunk of the learned dense detector (``--detector detr --detector-arch
+    centernet|centernet_detr``), one forward pass writing both files (a shorter bake;
+    docs/perception.md, "One pass")."""
     shift: str | None = None
     """Placement shift of the TEST scenes (cogrnav.scenes.SHIFTS), e.g. fig1."""
     split_scheme: Literal["contiguous", "odd_even"] = "contiguous"
@@ -550,6 +555,7 @@ def run(cfg: RunConfig) -> Path:
                 split_scheme=cfg.split_scheme,
                 detector=cfg.detector,
                 detector_arch=cfg.detector_arch,
+                features=cfg.features,
                 progress=cfg.progress,
                 quiet=cfg.quiet,
             )

@@ -74,6 +74,9 @@ class CenterNetOutput(ModelOutput):  # type: ignore[misc]
     logits: Tensor | None = None
     pred_boxes: Tensor | None = None
     last_hidden_state: Tensor | None = None
+    layer4: Tensor | None = None
+    """The trunk's layer4 map (B, 512, S/32, S/32): at S = 224 the agent's (512, 7, 7)
+    ResNet-18 feature of the same pass (``PerceptionConfig.features = "detector"``)."""
 
 
 class CenterNetForObjectDetection(PreTrainedModel):  # type: ignore[misc]
@@ -103,21 +106,32 @@ class CenterNetForObjectDetection(PreTrainedModel):  # type: ignore[misc]
                 "cogrnav.perception.centernet.train_centernet (`cogrnav detector train --arch "
                 "centernet`)"
             )
-        p, c2, (heat, size, off) = self.maps(pixel_values)
+        p, c2, c4, (heat, size, off) = self.trunk_maps(pixel_values)
         logits, boxes = cell_detections(heat.float(), size.float(), off.float())
         hidden = torch.cat([p, c2], 1)  # (B, 256, G, G)
         return CenterNetOutput(
-            logits=logits, pred_boxes=boxes, last_hidden_state=hidden.flatten(2).transpose(1, 2)
+            logits=logits,
+            pred_boxes=boxes,
+            last_hidden_state=hidden.flatten(2).transpose(1, 2),
+            layer4=c4,
         )
 
     def maps(self, pixel_values: Tensor) -> tuple[Tensor, Tensor, tuple[Tensor, Tensor, Tensor]]:
         """(neck map p (B, W, G, G), layer2 map c2 (B, 128, G, G), (heat, log size, offset))."""
+        p, c2, _, heads = self.trunk_maps(pixel_values)
+        return p, c2, heads
+
+    def trunk_maps(
+        self, pixel_values: Tensor
+    ) -> tuple[Tensor, Tensor, Tensor, tuple[Tensor, Tensor, Tensor]]:
+        """:meth:`maps` plus the layer4 map c4 (B, 512, S/32, S/32), third."""
         c2 = self.resnet.layer2_features(pixel_values)
         c3 = self.resnet.layer3(c2)
-        p = self.head.neck(c2, c3, self.resnet.layer4(c3))
+        c4 = self.resnet.layer4(c3)
+        p = self.head.neck(c2, c3, c4)
         heat, size, off = self.head.heads(p)
         assert off is not None
-        return p, c2, (heat, size, off)
+        return p, c2, c4, (heat, size, off)
 
 
 def cell_detections(heat: Tensor, size: Tensor, off: Tensor) -> tuple[Tensor, Tensor]:
@@ -263,9 +277,11 @@ class CenterNetDetrForObjectDetection(CenterNetForObjectDetection):
                 "CenterNetDetrForObjectDetection computes no loss in forward; train it with "
                 "`cogrnav detector train --arch centernet_detr`"
             )
-        p, c2, maps = self.maps(pixel_values)
+        p, c2, c4, maps = self.trunk_maps(pixel_values)
         logits, boxes, hidden = self.decoder(p, c2, *maps)
-        return CenterNetOutput(logits=logits, pred_boxes=boxes, last_hidden_state=hidden.float())
+        return CenterNetOutput(
+            logits=logits, pred_boxes=boxes, last_hidden_state=hidden.float(), layer4=c4
+        )
 
 
 AutoConfig.register(DETR_MODEL_TYPE, CenterNetDetrConfig)
@@ -417,6 +433,7 @@ def train_centernet(
         warmup_steps=cfg.warmup_steps, offset_weight=OFFSET_WEIGHT,
         checkpoint_every=cfg.curve_every, on_checkpoint=on_checkpoint,
         extra=decoder, extra_lr=cfg.lr, extra_loss=extra_loss,
+        channels_last=cfg.channels_last,
     )  # fmt: skip
     model.eval()
     losses = pre["loss_curve"]

@@ -221,6 +221,7 @@ def pretrain_centers(
     extra: nn.Module | None = None,
     extra_lr: float = 0.0,
     extra_loss: ExtraLoss | None = None,
+    channels_last: bool = False,
 ) -> tuple[ResNet18, dict[str, Any]]:
     """Train a ResNet-18 from random weights on dense object centres in the given training views.
 
@@ -240,6 +241,11 @@ def pretrain_centers(
     ``p`` the neck's map (B, W, G, G), ``c2`` layer2's (B, 128, G, G), ``maps`` the head's three
     outputs and ``targets`` per image ``{"class_labels": (K,), "boxes": (K, 4) cxcywh in [0, 1]}``
     of the (possibly mirrored) view, transformers' DETR target format.
+
+    ``channels_last`` trains the trunk and heads on channels-last tensors (oneDNN's bf16
+    convolutions are faster so: a step 0.83x as long on the 2-core AMD VM,
+    ``benchmarks/bench_centernet_step.py``); the results differ by float rounding only, and the
+    returned modules are contiguous again.
     """
     if steps < 1:
         raise ValueError("pretrain_steps must be >= 1")
@@ -257,6 +263,9 @@ def pretrain_centers(
             raise ValueError(f"no views found in training scenes {[d.name for d in scene_dirs]}")
         model = ResNet18(num_classes=C).to(device)
         head = CenterHead(C, offset=offset_weight > 0).to(device)
+        layout = torch.channels_last if channels_last else torch.contiguous_format
+        model.to(memory_format=layout)  # type: ignore[call-overload]
+        head.to(memory_format=layout)  # type: ignore[call-overload]
         params = list(model.parameters()) + list(head.parameters())
         groups: list[dict[str, Any]] = [{"params": params, "lr": lr}]
         if extra is not None:
@@ -300,7 +309,7 @@ def pretrain_centers(
                 sizes.append(ls)
                 offs.append(off)
                 batch_of.append(np.full(len(ctr), b, dtype=np.int64))
-            x = to_tensor(imgs, image_size).to(device)
+            x = to_tensor(imgs, image_size).to(device).contiguous(memory_format=layout)
             target = torch.from_numpy(np.stack(heats)).to(device)
             with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16):
                 c2 = model.layer2_features(x)
@@ -355,6 +364,8 @@ def pretrain_centers(
                     if extra is not None:
                         extra.train()
         model.eval()
+        model.to(memory_format=torch.contiguous_format)  # type: ignore[call-overload]
+        head.to(memory_format=torch.contiguous_format)  # type: ignore[call-overload]
         if extra is not None:
             extra.eval()
     finally:
@@ -365,6 +376,8 @@ def pretrain_centers(
         image_size, seed, device, curve, t0,
     )  # fmt: skip
     prov.update(warmup_steps=warmup_steps, size_weight=size_weight, bf16=bf16)
+    if channels_last:
+        prov["channels_last"] = True
     if offset_weight:
         prov["offset_weight"] = offset_weight
     if extra_curve:

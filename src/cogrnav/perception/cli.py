@@ -94,6 +94,9 @@ class Train:
     """Pretrain the detector's backbone from random weights on dense object centres in its
     training views for N steps first (0 = start from the dataset's ResNet-18; see
     ``DetrTrainConfig.centers_steps``)."""
+    channels_last: bool | None = None
+    """``--arch centernet|centernet_detr``: train on channels-last tensors (faster bf16
+    convolutions on CPU; see ``DetrTrainConfig.channels_last``)."""
     lr: float | None = None
     """Override the transformer learning rate (the backbone's keeps the preset's ratio)."""
     device: Literal["auto", "cpu", "cuda"] | None = None
@@ -283,6 +286,8 @@ def _config(args: Train) -> PerceptionConfig:
         d.room_views = args.room_views
     if args.centers_steps is not None:
         d.centers_steps = args.centers_steps
+    if args.channels_last is not None:
+        d.channels_last = args.channels_last
     if args.lr is not None:
         d.lr_backbone = d.lr_backbone * args.lr / d.lr
         d.lr = args.lr
@@ -359,6 +364,14 @@ def run_train(args: Train) -> dict[str, Any]:
         sd = resnet.state_dict()
 
     prov = train_or_reuse(root, meta, None, cfg, sd, log=log.info, force=args.force)
+    rsrc = str(((meta.get("stages") or {}).get("resnet18") or {}).get("source", ""))
+    if args.force and rsrc.startswith("trunk of the learned"):
+        log.warning(
+            "%s: this dataset's ResNet-18 maps are the trunk of the detector it was baked "
+            "with (--features detector); the retrained detector no longer matches them. "
+            "Re-bake with --features detector to recompute both from one detector.",
+            root / "dataset.json",
+        )
     print(
         f"trained in {prov['seconds']} s on {prov['device']} ({prov['torch_threads']} threads); "
         f"loss {prov['loss_first']:.3f} -> {prov['loss_last']:.3f}"

@@ -152,6 +152,12 @@ class DetrTrainConfig:
     self-pretrained one), as DETR starts from an ImageNet backbone. False = random backbone."""
     flip: bool = True
     """Random horizontal flips during training (boxes flipped with the image); pixels only."""
+    channels_last: bool = False
+    """``centernet`` / ``centernet_detr``: train the trunk and heads on channels-last tensors
+    (the step 0.83x as long with bf16 on the 2-core AMD VM,
+    ``benchmarks/bench_centernet_step.py``; float rounding differs, so a detector trained with
+    it is not the one trained without). The other families always run channels-last
+    (``cogrnav.perception.detr.fast_layout``)."""
     score_threshold: float | None = None
     """Export: a class's best query is written only if its class probability is at least this,
     for every class. None = the per-class thresholds chosen on val after training
@@ -230,11 +236,39 @@ class PerceptionConfig:
     parallel: bool = False
     """Let the bake run scenes of these stages in worker processes (each re-loads the weights);
     False = one process using torch's intra-op threads (better on a GPU or a few cores)."""
+    features: Literal["resnet18", "detector"] = "resnet18"
+    """Where the agent's per-view ResNet-18 maps come from. ``resnet18``: the ``resnet18``
+    stage's own backbone (a user file or the self-pretraining), one pass over every view, and
+    the detector another. ``detector``: the trunk of the learned dense detector
+    (``detector = "detr"`` with ``detr.arch`` ``centernet`` or ``centernet_detr``), which is a
+    ResNet-18 trained on the detector rooms' boxes; its training moves into the ``resnet18``
+    stage, and ONE forward pass over every view writes both files (the val/test mAP and the
+    export thresholds come from that pass too). ``weights/resnet18.pt`` is then that trunk, so
+    the robot runtime computes the same features (:mod:`cogrnav.perception.onepass`)."""
     fuse_oracle: bool = True
     """With ``detector = "oracle"``: the ``resnet18`` stage also writes the oracle detection
     file from the same ResNet-18 pass (the oracle's box features are that pass's layer3), and
     the ``detr`` stage then only checks it. False = the ``detr`` stage runs ResNet-18 again.
     The files are identical either way (tested)."""
+
+    def check_features(self) -> None:
+        """ValueError naming the fix when ``features = "detector"`` cannot be honoured."""
+        if self.features == "resnet18":
+            return
+        if self.features != "detector":
+            raise ValueError(f"features must be 'resnet18' or 'detector', not {self.features!r}")
+        if self.detector != "detr" or self.detr.arch not in DENSE_ARCHS:
+            raise ValueError(
+                "features='detector' takes the agent's features from the learned dense "
+                f"detector's trunk: it needs detector='detr' with arch in {DENSE_ARCHS} "
+                f"(have detector={self.detector!r}, arch={self.detr.arch!r}; "
+                "`--detector detr --detector-arch centernet`)"
+            )
+        if self.resnet_weights is not None:
+            raise ValueError(
+                "features='detector' replaces the ResNet-18 by the detector's trunk, so a "
+                f"resnet_weights file ({self.resnet_weights}) would be ignored: drop one of them"
+            )
 
     def use_bf16(self, device: Any) -> bool:
         """Whether feature extraction runs in bfloat16 on ``device`` (see ``bf16``)."""
@@ -341,6 +375,10 @@ _CPU_CENTERNET_DETR = dataclasses.replace(
     attention_heads=4,
     ffn_dim=512,
 )
+
+DENSE_ARCHS = ("centernet", "centernet_detr")
+"""The detector families whose trunk is the project's ResNet-18 trained from random weights
+(:mod:`cogrnav.perception.centernet`): their trunk can serve as the agent's backbone."""
 
 DETR_PRESETS: dict[tuple[str, str], DetrTrainConfig] = {
     ("quick", "detr"): _CPU_DETR,

@@ -35,7 +35,12 @@ from torch import Tensor
 
 from cogrnav.offline.reader import RESNET
 from cogrnav.perception.ap import ImageDetections, mean_average_precision
-from cogrnav.perception.config import DEFAULT_SCORE_THRESHOLD, DetrTrainConfig, PerceptionConfig
+from cogrnav.perception.config import (
+    DEFAULT_SCORE_THRESHOLD,
+    DENSE_ARCHS,
+    DetrTrainConfig,
+    PerceptionConfig,
+)
 from cogrnav.perception.data import GtBoxes, SceneImages, to_tensor
 from cogrnav.perception.dense import dense_loss
 from cogrnav.perception.slots import (
@@ -886,7 +891,7 @@ def scene_outputs(
             with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16):
                 out = forward_detr(model, x, inputs)
             # Outputs leave in float32 so exports do not depend on where autocast ran.
-            for name in ("logits", "pred_boxes", "last_hidden_state"):
+            for name in ("logits", "pred_boxes", "last_hidden_state", "layer4"):
                 if getattr(out, name, None) is not None:
                     out[name] = out[name].float()
             yield keys, out
@@ -969,34 +974,56 @@ def evaluate_with_slots(
 
     ``inputs``: what the detector reads (:func:`inputs_of` of its provenance); ``bf16``: autocast
     (where supported)."""
-    t0 = time.perf_counter()
-    records: list[ImageDetections] = []
-    slot_rows: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-    sig = uses_sigmoid(model)
+    score = HeldOutScore(categories, min_pixels, uses_sigmoid(model))
     for d in scene_dirs:
         with SceneImages(d) as s:
-            w, h = s.image_size()
             for keys, out in scene_outputs(model, s, inputs, image_size, device, batch_size, bf16):
-                for j, k in enumerate(keys):
-                    b, sc, lb = query_predictions(out.logits[j], out.pred_boxes[j], w, h, sig)
-                    gt = s.boxes(k, categories, min_pixels)
-                    records.append(ImageDetections(b, sc, lb, gt.boxes, gt.labels))
-                    best_p, best_b = _export_slots(out.logits[j], out.pred_boxes[j], w, h, sig)
-                    match, present = view_slots(best_p, best_b, gt.boxes, gt.labels)
-                    slot_rows.append((best_p, match, present))
-    m, ap, n_gt = mean_average_precision(records, len(categories), 0.5)
-    res = {
-        "mAP@0.5": None if math.isnan(m) else round(m, 4),
-        "AP@0.5": {
-            c: (None if math.isnan(a) else round(float(a), 4))
-            for c, a in zip(categories, ap, strict=True)
-        },
-        "gt_instances": {c: int(n) for c, n in zip(categories, n_gt, strict=True)},
-        "scenes": [d.name for d in scene_dirs],
-        "views": len(records),
-        "seconds": round(time.perf_counter() - t0, 2),
-    }
-    return res, stack_slots(slot_rows)
+                score.add(s, keys, out)
+    return score.result()
+
+
+class HeldOutScore:
+    """mAP@0.5 and the export slots of held-out views, accumulated batch by batch from the
+    detector's outputs (:func:`evaluate_with_slots`; the one-pass bake scores the outputs it
+    also exports, :mod:`cogrnav.perception.onepass`)."""
+
+    def __init__(self, categories: list[str], min_pixels: int, sigmoid: bool) -> None:
+        self.categories, self.min_pixels, self.sigmoid = list(categories), min_pixels, sigmoid
+        self.records: list[ImageDetections] = []
+        self.slot_rows: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        self.scenes: list[str] = []
+        self.t0 = time.perf_counter()
+
+    def add(self, scene: SceneImages, keys: list[str], out: Any) -> None:
+        """Score one batch of ``scene``'s views (``keys``) from the detector's output ``out``."""
+        if scene.scene_dir.name not in self.scenes:
+            self.scenes.append(scene.scene_dir.name)
+        w, h = scene.image_size()
+        sig = self.sigmoid
+        for j, k in enumerate(keys):
+            b, sc, lb = query_predictions(out.logits[j], out.pred_boxes[j], w, h, sig)
+            gt = scene.boxes(k, self.categories, self.min_pixels)
+            self.records.append(ImageDetections(b, sc, lb, gt.boxes, gt.labels))
+            best_p, best_b = _export_slots(out.logits[j], out.pred_boxes[j], w, h, sig)
+            match, present = view_slots(best_p, best_b, gt.boxes, gt.labels)
+            self.slot_rows.append((best_p, match, present))
+
+    def result(self) -> tuple[dict[str, Any], SlotScores]:
+        """(the evaluation record of :func:`evaluate_with_slots`, the slots)."""
+        cats = self.categories
+        m, ap, n_gt = mean_average_precision(self.records, len(cats), 0.5)
+        res = {
+            "mAP@0.5": None if math.isnan(m) else round(m, 4),
+            "AP@0.5": {
+                c: (None if math.isnan(a) else round(float(a), 4))
+                for c, a in zip(cats, ap, strict=True)
+            },
+            "gt_instances": {c: int(n) for c, n in zip(cats, n_gt, strict=True)},
+            "scenes": list(self.scenes),
+            "views": len(self.records),
+            "seconds": round(time.perf_counter() - self.t0, 2),
+        }
+        return res, stack_slots(self.slot_rows)
 
 
 def _export_slots(
@@ -1064,6 +1091,8 @@ def _request(cfg: PerceptionConfig, train: list[str], meta: dict[str, Any]) -> d
     for k in ("dense_aux", "zoom"):
         if d[k] == 0.0:
             d.pop(k)  # likewise
+    if not d["channels_last"]:
+        d.pop("channels_last")  # likewise
     if d["rooms_per_type"] == 0:
         d.pop("rooms_per_type")  # likewise; room_views means nothing then
         d.pop("room_views")
@@ -1114,9 +1143,13 @@ def train_or_reuse(
     backbone_sd: dict[str, Tensor] | None,
     log: Any = None,
     force: bool = False,
+    evaluate: bool = True,
 ) -> dict[str, Any]:
     """Train DETR on the dataset's TRAIN scenes, evaluate it on ``cfg.detr.eval_splits``, save it
-    under ``ROOT/weights/detr``; or reuse a saved detector trained with the same request."""
+    under ``ROOT/weights/detr``; or reuse a saved detector trained with the same request.
+
+    ``evaluate=False`` saves (or reuses) the detector without the held-out passes: the caller
+    scores it and chooses its thresholds itself (:mod:`cogrnav.perception.onepass`)."""
     from cogrnav.perception.data import min_pixels_of, resolve_device, split_scenes
 
     root = Path(root)
@@ -1130,7 +1163,8 @@ def train_or_reuse(
             if log is not None:
                 log(f"detr: reusing {wdir} (same training request)")
             if (
-                "thresholds" not in old
+                evaluate
+                and "thresholds" not in old
                 and cfg.detr.picks_thresholds
                 and split_scenes(meta, "val", scene_names)
             ):
@@ -1169,7 +1203,12 @@ def train_or_reuse(
             f"({rooms['render_seconds']:.0f} s to render {rooms['rendered_now']} of them)"
         )
     centers: dict[str, Any] | None = None
-    dense = cfg.detr.arch in ("centernet", "centernet_detr")
+    dense = cfg.detr.arch in DENSE_ARCHS
+    if cfg.detr.channels_last and not dense:
+        raise ValueError(
+            f"DetrTrainConfig.channels_last is for the dense archs {DENSE_ARCHS}; arch "
+            f"{cfg.detr.arch!r} always trains channels-last (fast_layout)"
+        )
     if cfg.detr.centers_steps > 0 and not dense:  # the dense archs refuse them below
         backbone_sd, centers = _centers_backbone(
             train_dirs, categories, min_px, cfg.detr, device, cfg.seed, log
@@ -1213,7 +1252,7 @@ def train_or_reuse(
     splits = list(cfg.detr.eval_splits)
     if choose and "val" not in splits:
         splits.append("val")
-    for split in splits:
+    for split in splits if evaluate else []:
         scenes = split_scenes(meta, split, scene_names)
         if not scenes:
             continue
@@ -1225,7 +1264,7 @@ def train_or_reuse(
             prov["eval"][split] = res
             if log is not None:
                 log(f"detr: {split} mAP@0.5 = {res['mAP@0.5']} on {res['views']} views")
-    if choose:  # an explicit threshold is used as it is
+    if choose and evaluate:  # an explicit threshold is used as it is
         _add_thresholds(prov, slots, categories, log)
     save_detr(model, wdir, prov)
     return prov

@@ -135,6 +135,11 @@ class ResNetStage(_CachedModels):
         super().__init__()
         self.cfg = cfg
         self.parallel = cfg.parallel
+        self.one_pass: Any = None
+        if cfg.features == "detector":
+            from cogrnav.perception.onepass import OnePass
+
+            self.one_pass = OnePass(cfg)
 
     def _request(self, train: list[str], meta: dict[str, Any]) -> dict[str, Any]:
         """What determines the self-pretrained weights (reused only if all of it matches)."""
@@ -158,6 +163,8 @@ class ResNetStage(_CachedModels):
         """Load the user's weights or self-pretrain on the TRAIN scenes; save ROOT/weights/resnet18.pt."""
         import json
 
+        if self.one_pass is not None:  # the trunk of the learned detector (features=detector)
+            return self.one_pass.prepare(root, meta, scene_names)
         root = Path(root)
         apply_threads(self.cfg.torch_threads)
         pt, pj = root / RESNET_WEIGHTS, root / RESNET_PROVENANCE
@@ -214,6 +221,8 @@ class ResNetStage(_CachedModels):
 
     def run_scene(self, scene_dir: Path, meta: dict[str, Any]) -> dict[str, Any]:
         """Write ``resnet18_featuremap.hdf5`` for one scene: (1, 512, 7, 7) float16 per key."""
+        if self.one_pass is not None:  # and the detection file, from the same forward
+            return self.one_pass.run_scene(scene_dir, meta)
         scene_dir = Path(scene_dir)
         t0 = time.perf_counter()
         apply_threads(self.cfg.torch_threads)
@@ -340,6 +349,16 @@ class DetectionStage(_CachedModels):
                 f"this bake asks for {self.cfg.detector!r}; pass --detector {recorded} (or, for "
                 "DETR, `cogrnav detector export`) so every scene uses the same detector"
             )
+        if self.cfg.features == "detector":  # the resnet18 stage wrote it (onepass)
+            import json
+
+            from cogrnav.perception.onepass import files_done
+
+            pj = scene_dir.parent / RESNET_PROVENANCE
+            sha = json.loads(pj.read_text()).get("weights_sha256", "") if pj.is_file() else ""
+            done = files_done(scene_dir, str(sha))
+            if done is not None:
+                return {**done, "one_pass": True, "seconds": round(time.perf_counter() - t0, 3)}
         models = self._models(scene_dir.parent)
         if self.cfg.detector == "oracle" and self.cfg.fuse_oracle:
             done = _fused_oracle_file(scene_dir, models["resnet_sha256"])

@@ -82,6 +82,12 @@ class BakeConfig:
     ``rt_detr``); ``centernet`` is the dense, non-DETR detector, the best on 2 CPU cores,
     ``centernet_detr`` a two-stage DETR on its peaks
     (``DetrTrainConfig.arch``)."""
+    features: Literal["resnet18", "detector"] = "resnet18"
+    """The agent's ResNet-18 maps: ``resnet18`` = the ``resnet18`` stage's own backbone
+    (``--resnet-weights`` or self-pretrained); ``detector`` = the trunk of the learned dense
+    detector (``--detector detr --detector-arch centernet|centernet_detr``), trained inside the
+    ``resnet18`` stage, with one forward pass over every view writing both files
+    (``PerceptionConfig.features``)."""
     resnet_weights: Path | None = None
     """A torchvision ResNet-18 state dict (ImageNet); without it the backbone is pretrained on the
     baked training scenes."""
@@ -357,6 +363,12 @@ def stage_fingerprint(cfg: BakeConfig, stage: str, size: int) -> dict[str, Any]:
         }  # fmt: skip
     if stage == "resnet18":
         w = cfg.resnet_weights
+        if cfg.features == "detector":
+            return {
+                "weights": "detector trunk",
+                "perception_preset": PRESETS[cfg.preset].perception_preset,
+                "detector_arch": cfg.detector_arch,
+            }
         return {
             "weights": "user file" if w is not None else "self-pretrained",
             "weights_sha256": file_sha256(w) if w is not None else None,
@@ -528,6 +540,13 @@ def make_stages(cfg: BakeConfig, size: int, world: WorldConfig) -> list[Stage]:
                 raise UsageError(f"--detector-arch: {e}") from e
         if cfg.resnet_weights is not None:
             pcfg.resnet_weights = cfg.resnet_weights
+        pcfg.features = cfg.features
+        try:
+            pcfg.check_features()
+        except ValueError as e:
+            from cogrnav.errors import UsageError
+
+            raise UsageError(f"--features {cfg.features}: {e}") from e
         pcfg.progress = pcfg.progress and cfg.progress
         if cfg.perception_device is not None:
             pcfg.device = cfg.perception_device

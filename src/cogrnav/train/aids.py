@@ -50,7 +50,8 @@ def detector_label(data: Path | str) -> str:
     if det != "detr":
         return det
     try:
-        st = json.loads((Path(data) / "dataset.json").read_text())["stages"]["detr"]
+        stages = json.loads((Path(data) / "dataset.json").read_text())["stages"]
+        st = stages["detr"]
     except (OSError, KeyError, TypeError, json.JSONDecodeError):
         return det
     arch = st.get("arch") or "detr"
@@ -63,6 +64,8 @@ def detector_label(data: Path | str) -> str:
     notes = ([f"{split} mAP@0.5 {m}"] if m is not None else []) + (
         [f"threshold {how}"] if how else []
     )
+    if str((stages.get("resnet18") or {}).get("source", "")).startswith("trunk of the learned"):
+        notes.append("the agent's ResNet-18 features are its trunk's")  # features=detector
     return f"learned {arch}" + (f" ({'; '.join(notes)})" if notes else "")
 
 
